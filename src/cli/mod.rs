@@ -1,0 +1,85 @@
+//! The command line: one file per subcommand, each a thin layer over the rooms.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+pub mod simulate;
+
+/// Exit code for a configuration error (bad site file, bad flags).
+pub const EXIT_CONFIG: u8 = 2;
+/// Exit code for a runtime failure.
+pub const EXIT_RUNTIME: u8 = 1;
+
+#[derive(Debug, Parser)]
+#[command(name = "bridgewatch", version, about = "Bridge weigh-in-motion and damage monitoring")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Play synthetic traffic over a site with the built-in VBI simulator and record it to MCAP.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// Parse the command line and run it.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing();
+    let result = match cli.command {
+        Command::Simulate(args) => simulate::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.downcast_ref::<crate::config::ConfigError>().is_some() {
+                ExitCode::from(EXIT_CONFIG)
+            } else {
+                ExitCode::from(EXIT_RUNTIME)
+            }
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// Parse a duration such as `2h`, `90s`, `15min`, `1d`, `1y` into seconds.
+pub fn parse_duration_s(s: &str) -> Result<f64, String> {
+    let s = s.trim();
+    let split = s
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(s.len());
+    let (num, unit) = s.split_at(split);
+    let v: f64 = num.parse().map_err(|_| format!("'{s}' is not a duration like 2h, 90s, 7d"))?;
+    let f = match unit.trim() {
+        "" | "s" => 1.0,
+        "ms" => 1e-3,
+        "m" | "min" => 60.0,
+        "h" => 3600.0,
+        "d" => 86400.0,
+        "w" => 7.0 * 86400.0,
+        "y" => 365.0 * 86400.0,
+        u => return Err(format!("unknown duration unit '{u}' in '{s}' (use s, min, h, d, w, y)")),
+    };
+    Ok(v * f)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn durations() {
+        assert_eq!(super::parse_duration_s("2h").unwrap(), 7200.0);
+        assert_eq!(super::parse_duration_s("90s").unwrap(), 90.0);
+        assert_eq!(super::parse_duration_s("1.5d").unwrap(), 129600.0);
+        assert!(super::parse_duration_s("2 parsecs").is_err());
+    }
+}

@@ -1,0 +1,358 @@
+//! The site file as written: TOML structs with units, and their validation into a [`Site`].
+
+use super::quantity::{Dimension, Quantity};
+use super::{
+    Bridge, Channel, ChannelKind, ChannelRole, Direction, Lane, SimulatorConfig, Site,
+    TemperatureSensor,
+};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteFile {
+    pub site: SiteSection,
+    pub bridge: BridgeSection,
+    #[serde(default, rename = "lane")]
+    pub lanes: Vec<LaneSection>,
+    #[serde(default, rename = "channel")]
+    pub channels: Vec<ChannelSection>,
+    pub temperature: TemperatureSection,
+    #[serde(default)]
+    pub simulator: SimulatorConfig,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteSection {
+    pub name: String,
+    pub sample_rate_hz: u32,
+    #[serde(default = "one_second")]
+    pub block_length: Quantity,
+}
+
+fn one_second() -> Quantity {
+    Quantity::Si(1.0)
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeSection {
+    pub spans: Vec<Quantity>,
+    pub width: Quantity,
+    #[serde(default = "thirty")]
+    pub elements_per_span: usize,
+    pub youngs_modulus: Quantity,
+    #[serde(default = "twenty")]
+    pub reference_temperature: Quantity,
+    #[serde(default)]
+    pub modulus_temperature_coefficient: Option<Quantity>,
+    pub second_moment: Quantity,
+    pub mass_per_length: Quantity,
+    pub neutral_axis_depth: Quantity,
+    pub damping_ratio: f64,
+    #[serde(default = "modes_1_2")]
+    pub damping_modes: [usize; 2],
+    #[serde(default)]
+    pub end_rotational_stiffness: Option<[Quantity; 2]>,
+}
+
+fn thirty() -> usize {
+    30
+}
+fn twenty() -> Quantity {
+    Quantity::Si(20.0)
+}
+fn modes_1_2() -> [usize; 2] {
+    [1, 2]
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaneSection {
+    pub id: u8,
+    #[serde(default)]
+    pub name: Option<String>,
+    pub y: Quantity,
+    pub direction: Direction,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelSection {
+    pub id: u16,
+    #[serde(default)]
+    pub name: Option<String>,
+    pub kind: ChannelKind,
+    pub role: ChannelRole,
+    #[serde(default)]
+    pub lane: Option<u8>,
+    pub x: Quantity,
+    pub y: Quantity,
+    pub units: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TemperatureSection {
+    pub sensor: u16,
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default = "two_minutes")]
+    pub max_age: Quantity,
+}
+
+fn two_minutes() -> Quantity {
+    Quantity::Si(120.0)
+}
+
+/// Collects problems with the path of the field they concern.
+struct Problems(Vec<String>);
+
+impl Problems {
+    fn push(&mut self, path: &str, msg: impl std::fmt::Display) {
+        self.0.push(format!("{path}: {msg}"));
+    }
+
+    fn si(&mut self, path: &str, q: &Quantity, dim: Dimension) -> f64 {
+        match q.si(dim) {
+            Ok(v) if v.is_finite() => v,
+            Ok(v) => {
+                self.push(path, format!("{v} is not a finite number"));
+                f64::NAN
+            }
+            Err(e) => {
+                self.push(path, e);
+                f64::NAN
+            }
+        }
+    }
+
+    fn positive(&mut self, path: &str, q: &Quantity, dim: Dimension) -> f64 {
+        let v = self.si(path, q, dim);
+        if v.is_finite() && v <= 0.0 {
+            self.push(path, format!("must be positive, got {q}"));
+        }
+        v
+    }
+}
+
+/// Units a logger channel may deliver, by kind, with the factor to SI.
+fn channel_units(kind: ChannelKind) -> Dimension {
+    match kind {
+        ChannelKind::Strain => Dimension::Strain,
+        ChannelKind::Acceleration => Dimension::Acceleration,
+        ChannelKind::Deflection => Dimension::Length,
+    }
+}
+
+impl SiteFile {
+    /// Validate into a [`Site`], or list every problem.
+    pub fn validate(&self) -> Result<Site, Vec<String>> {
+        let mut p = Problems(Vec::new());
+
+        // site
+        let rate = self.site.sample_rate_hz;
+        if rate == 0 || !rate.is_power_of_two() {
+            p.push(
+                "site.sample_rate_hz",
+                format!("must be a power of two (as in SiWIM, e.g. 512), got {rate}"),
+            );
+        }
+        let block_s = p.positive("site.block_length", &self.site.block_length, Dimension::Time);
+        let block_samples = (block_s * f64::from(rate)).round();
+        if block_s.is_finite() && rate > 0 && (block_samples < 1.0 || (block_samples - block_s * f64::from(rate)).abs() > 1e-9) {
+            p.push("site.block_length", "must be a whole number of samples");
+        }
+
+        // bridge
+        let b = &self.bridge;
+        if b.spans.is_empty() {
+            p.push("bridge.spans", "needs at least one span");
+        }
+        let spans_m: Vec<f64> = b
+            .spans
+            .iter()
+            .enumerate()
+            .map(|(i, q)| p.positive(&format!("bridge.spans[{i}]"), q, Dimension::Length))
+            .collect();
+        let width_m = p.positive("bridge.width", &b.width, Dimension::Length);
+        if b.elements_per_span < 2 {
+            p.push("bridge.elements_per_span", "must be at least 2");
+        }
+        let e = p.positive("bridge.youngs_modulus", &b.youngs_modulus, Dimension::Pressure);
+        let t_ref = p.si("bridge.reference_temperature", &b.reference_temperature, Dimension::Temperature);
+        let k_t = match &b.modulus_temperature_coefficient {
+            Some(q) => p.si("bridge.modulus_temperature_coefficient", q, Dimension::PerKelvin),
+            None => 0.0,
+        };
+        if k_t.abs() > 0.05 {
+            p.push(
+                "bridge.modulus_temperature_coefficient",
+                format!("{k_t} per °C is implausible (|k_T| must be below 0.05, i.e. 5 %/°C)"),
+            );
+        }
+        let i = p.positive("bridge.second_moment", &b.second_moment, Dimension::SecondMoment);
+        let mu = p.positive("bridge.mass_per_length", &b.mass_per_length, Dimension::MassPerLength);
+        let c = p.positive("bridge.neutral_axis_depth", &b.neutral_axis_depth, Dimension::Length);
+        if !(0.0..0.5).contains(&b.damping_ratio) {
+            p.push("bridge.damping_ratio", format!("must be in [0, 0.5), got {}", b.damping_ratio));
+        }
+        let [m1, m2] = b.damping_modes;
+        if m1 == 0 || m2 == 0 || m1 == m2 {
+            p.push("bridge.damping_modes", "must be two different modes numbered from 1");
+        }
+        let springs = match &b.end_rotational_stiffness {
+            Some([a, z]) => {
+                let a = p.si("bridge.end_rotational_stiffness[0]", a, Dimension::RotationalStiffness);
+                let z = p.si("bridge.end_rotational_stiffness[1]", z, Dimension::RotationalStiffness);
+                for (k, v) in [a, z].iter().enumerate() {
+                    if *v < 0.0 {
+                        p.push(&format!("bridge.end_rotational_stiffness[{k}]"), "must not be negative");
+                    }
+                }
+                [a, z]
+            }
+            None => [0.0, 0.0],
+        };
+        let length: f64 = spans_m.iter().sum();
+
+        // channels
+        let mut channels = Vec::new();
+        for (k, ch) in self.channels.iter().enumerate() {
+            let path = format!("channel[{k}] (id {})", ch.id);
+            if ch.id == 0 {
+                p.push(&path, "channel ids start at 1");
+            }
+            if self.channels[..k].iter().any(|o| o.id == ch.id) {
+                p.push(&path, format!("duplicate channel id {}", ch.id));
+            }
+            let x = p.si(&format!("{path}.x"), &ch.x, Dimension::Length);
+            let y = p.si(&format!("{path}.y"), &ch.y, Dimension::Length);
+            if x.is_finite() && length.is_finite() && !(0.0..=length).contains(&x) {
+                p.push(&format!("{path}.x"), format!("sensor off the bridge: x = {x} m is outside 0..{length} m"));
+            }
+            if y.is_finite() && width_m.is_finite() && !(0.0..=width_m).contains(&y) {
+                p.push(&format!("{path}.y"), format!("sensor off the bridge: y = {y} m is outside 0..{width_m} m"));
+            }
+            let scale = match channel_units(ch.kind).to_si(1.0, &ch.units) {
+                Ok(s) => s,
+                Err(e) => {
+                    p.push(&format!("{path}.units"), format!("bad units for a {:?} channel: {e}", ch.kind));
+                    f64::NAN
+                }
+            };
+            if let Some(l) = ch.lane
+                && !self.lanes.iter().any(|lane| lane.id == l)
+            {
+                p.push(&format!("{path}.lane"), format!("unknown lane {l}"));
+            }
+            if ch.role != ChannelRole::Monitor && ch.lane.is_none() {
+                p.push(&format!("{path}.lane"), format!("a {:?} channel needs a lane", ch.role));
+            }
+            if ch.role == ChannelRole::Fad && ch.kind != ChannelKind::Strain {
+                p.push(&format!("{path}.kind"), "FAD channels must be strain channels");
+            }
+            channels.push(Channel {
+                id: ch.id,
+                name: ch.name.clone().unwrap_or_else(|| format!("ch{}", ch.id)),
+                kind: ch.kind,
+                role: ch.role,
+                lane: ch.lane,
+                x_m: x,
+                y_m: y,
+                scale_to_si: scale,
+                units: ch.units.clone(),
+            });
+        }
+        if channels.is_empty() {
+            p.push("channel", "the site needs at least one channel");
+        }
+
+        // lanes
+        let mut lanes = Vec::new();
+        if self.lanes.is_empty() {
+            p.push("lane", "the site needs at least one lane");
+        }
+        for (k, l) in self.lanes.iter().enumerate() {
+            let path = format!("lane[{k}] (id {})", l.id);
+            if self.lanes[..k].iter().any(|o| o.id == l.id) {
+                p.push(&path, format!("duplicate lane id {}", l.id));
+            }
+            let y = p.si(&format!("{path}.y"), &l.y, Dimension::Length);
+            if y.is_finite() && width_m.is_finite() && !(0.0..=width_m).contains(&y) {
+                p.push(&format!("{path}.y"), format!("lane off the bridge: y = {y} m is outside 0..{width_m} m"));
+            }
+            let mine = |role| {
+                channels
+                    .iter()
+                    .filter(move |c| c.lane == Some(l.id) && c.role == role)
+            };
+            let weighing: Vec<u16> = mine(ChannelRole::Weighing).map(|c| c.id).collect();
+            if weighing.is_empty() {
+                p.push(&path, "needs at least one weighing channel");
+            }
+            let mut fad: Vec<&Channel> = mine(ChannelRole::Fad).collect();
+            if fad.len() != 2 {
+                p.push(&path, format!("needs exactly two FAD channels, found {}", fad.len()));
+            }
+            fad.sort_by(|a, b| a.x_m.total_cmp(&b.x_m));
+            if l.direction == Direction::Decreasing {
+                fad.reverse();
+            }
+            if fad.len() == 2 && (fad[0].x_m - fad[1].x_m).abs() < 0.1 {
+                p.push(&path, "the two FAD channels must be at least 0.1 m apart along the bridge");
+            }
+            lanes.push(Lane {
+                id: l.id,
+                name: l.name.clone().unwrap_or_else(|| format!("lane {}", l.id)),
+                y_m: y,
+                direction: l.direction,
+                weighing_channels: weighing,
+                fad_channels: [fad.first().map_or(0, |c| c.id), fad.get(1).map_or(0, |c| c.id)],
+            });
+        }
+
+        // temperature
+        let t = &self.temperature;
+        if self.channels.iter().any(|c| c.id == t.sensor) {
+            p.push("temperature.sensor", format!("sensor {} clashes with a strain channel id", t.sensor));
+        }
+        let max_age = p.positive("temperature.max_age", &t.max_age, Dimension::Time);
+
+        // simulator
+        for msg in self.simulator.validate(&channels) {
+            p.push("simulator", msg);
+        }
+
+        if !p.0.is_empty() {
+            return Err(p.0);
+        }
+        Ok(Site {
+            name: self.site.name.clone(),
+            sample_rate_hz: rate,
+            block_samples: block_samples as usize,
+            bridge: Bridge {
+                spans_m,
+                width_m,
+                elements_per_span: b.elements_per_span,
+                youngs_modulus_pa: e,
+                reference_temperature_c: t_ref,
+                modulus_temperature_coefficient_per_c: k_t,
+                second_moment_m4: i,
+                mass_per_length_kg_per_m: mu,
+                neutral_axis_depth_m: c,
+                damping_ratio: b.damping_ratio,
+                damping_modes: b.damping_modes,
+                end_rotational_stiffness_nm_per_rad: springs,
+            },
+            lanes,
+            channels,
+            temperature: TemperatureSensor {
+                id: t.sensor,
+                name: t.name.clone().unwrap_or_else(|| "deck temperature".into()),
+                max_age_s: max_age,
+            },
+            simulator: self.simulator.clone(),
+        })
+    }
+}

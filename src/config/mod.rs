@@ -1,0 +1,219 @@
+//! The site file: what a bridge and its sensors are, and how the simulator plays it.
+//!
+//! One TOML file describes a real bridge for the daemon and, in its optional `[simulator]`
+//! section, how the built-in simulator should play it. The file is read into [`file`] structs
+//! that mirror it (numbers with units, see [`quantity`]) and then validated into a [`Site`] in SI
+//! units that the rest of the crate uses. Every problem is reported with the path of the field
+//! and what is wrong, and all problems are reported at once.
+
+pub mod file;
+pub mod quantity;
+pub mod simulator;
+
+use std::path::Path;
+
+pub use file::SiteFile;
+pub use simulator::SimulatorConfig;
+
+/// A configuration error: every problem found, each with the field it is about.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read site file {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("site file {path} is not valid TOML for a site: {message}")]
+    Parse { path: String, message: String },
+    #[error("site file {path} has {} problem(s):\n  - {}", .problems.len(), .problems.join("\n  - "))]
+    Invalid { path: String, problems: Vec<String> },
+}
+
+/// What a sensor channel measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChannelKind {
+    /// Bottom-fibre longitudinal strain.
+    Strain,
+    /// Vertical acceleration.
+    Acceleration,
+    /// Vertical deflection.
+    Deflection,
+}
+
+/// What a channel is used for by the B-WIM engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChannelRole {
+    /// Weighing sensor at (or near) mid-span, summed for Moses weighing.
+    Weighing,
+    /// Free-of-axle-detector sensor: sharp peak per axle, used for axles and speed.
+    Fad,
+    /// Recorded and served, not used by weighing.
+    Monitor,
+}
+
+/// Travel direction of a lane along the bridge axis x.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    /// Vehicles enter at x = 0 and leave at x = L.
+    Increasing,
+    /// Vehicles enter at x = L and leave at x = 0.
+    Decreasing,
+}
+
+/// A validated bridge, SI units.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Bridge {
+    /// Span lengths, m, in order along x.
+    pub spans_m: Vec<f64>,
+    /// Deck width, m.
+    pub width_m: f64,
+    /// Finite elements per span.
+    pub elements_per_span: usize,
+    /// Young's modulus at the reference temperature, Pa.
+    pub youngs_modulus_pa: f64,
+    /// Reference temperature of the modulus, °C.
+    pub reference_temperature_c: f64,
+    /// k_T in E(T) = E_ref·(1 + k_T·(T − T_ref)), 1/°C.
+    pub modulus_temperature_coefficient_per_c: f64,
+    /// Second moment of area of the whole deck section, m⁴.
+    pub second_moment_m4: f64,
+    /// Mass per unit length, kg/m.
+    pub mass_per_length_kg_per_m: f64,
+    /// Distance from the neutral axis to the bottom fibre, m.
+    pub neutral_axis_depth_m: f64,
+    /// Modal damping ratio imposed on the two Rayleigh modes.
+    pub damping_ratio: f64,
+    /// The two modes (1-based) that get exactly `damping_ratio` under Rayleigh damping.
+    pub damping_modes: [usize; 2],
+    /// Rotational spring at the first and last support, N·m/rad (0 = pinned).
+    pub end_rotational_stiffness_nm_per_rad: [f64; 2],
+}
+
+impl Bridge {
+    /// Total length, m.
+    pub fn length_m(&self) -> f64 {
+        self.spans_m.iter().sum()
+    }
+
+    /// Young's modulus at deck temperature `t_c`, Pa.
+    pub fn modulus_at(&self, t_c: f64) -> f64 {
+        self.youngs_modulus_pa
+            * (1.0 + self.modulus_temperature_coefficient_per_c * (t_c - self.reference_temperature_c))
+    }
+}
+
+/// A validated lane.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Lane {
+    pub id: u8,
+    pub name: String,
+    /// Transverse position of the lane centreline from the deck edge, m.
+    pub y_m: f64,
+    pub direction: Direction,
+    /// Channels of this lane used for weighing (in site order).
+    pub weighing_channels: Vec<u16>,
+    /// The lane's two FAD channels, upstream first in the travel direction.
+    pub fad_channels: [u16; 2],
+}
+
+/// A validated sensor channel.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Channel {
+    pub id: u16,
+    pub name: String,
+    pub kind: ChannelKind,
+    pub role: ChannelRole,
+    pub lane: Option<u8>,
+    /// Longitudinal position from the start of the first span, m.
+    pub x_m: f64,
+    /// Transverse position from the deck edge, m.
+    pub y_m: f64,
+    /// Factor from the logger's units to SI (e.g. 1e-6 for microstrain).
+    pub scale_to_si: f64,
+    /// Logger units as written in the file.
+    pub units: String,
+}
+
+/// The internal deck temperature sensor.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TemperatureSensor {
+    pub id: u16,
+    pub name: String,
+    /// A reading older than this is treated as missing, s (SiWIM: about 2 minutes).
+    pub max_age_s: f64,
+}
+
+/// A validated site: what the rest of the crate reads.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Site {
+    pub name: String,
+    pub sample_rate_hz: u32,
+    /// Samples per block per channel (block length × rate).
+    pub block_samples: usize,
+    pub bridge: Bridge,
+    pub lanes: Vec<Lane>,
+    pub channels: Vec<Channel>,
+    pub temperature: TemperatureSensor,
+    /// The simulator's settings (defaults when the file has no `[simulator]` section).
+    pub simulator: SimulatorConfig,
+}
+
+impl Site {
+    /// Read and validate a site file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Site, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parse and validate site-file text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Site, ConfigError> {
+        let raw: SiteFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        raw.validate().map_err(|problems| ConfigError::Invalid {
+            path: origin.to_string(),
+            problems,
+        })
+    }
+
+    /// The default site (a model of the Šentvid culvert), compiled into the binary.
+    pub fn default_site() -> Site {
+        Self::from_toml(DEFAULT_SITE_TOML, "config/default.toml")
+            .expect("the bundled default site is valid")
+    }
+
+    /// The channel with number `id`.
+    pub fn channel(&self, id: u16) -> Option<&Channel> {
+        self.channels.iter().find(|c| c.id == id)
+    }
+
+    /// The lane with number `id`.
+    pub fn lane(&self, id: u8) -> Option<&Lane> {
+        self.lanes.iter().find(|l| l.id == id)
+    }
+
+    /// Index of channel `id` in the site's channel order (the order of a Block's channels).
+    pub fn channel_index(&self, id: u16) -> Option<usize> {
+        self.channels.iter().position(|c| c.id == id)
+    }
+
+    /// Block length, s.
+    pub fn block_seconds(&self) -> f64 {
+        self.block_samples as f64 / f64::from(self.sample_rate_hz)
+    }
+}
+
+/// The bundled default site file.
+pub const DEFAULT_SITE_TOML: &str = include_str!("../../config/default.toml");
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,87 @@
+use super::*;
+
+fn default_text() -> String {
+    DEFAULT_SITE_TOML.to_string()
+}
+
+fn problems(text: &str) -> Vec<String> {
+    match Site::from_toml(text, "test.toml") {
+        Err(ConfigError::Invalid { problems, .. }) => problems,
+        Err(e) => panic!("expected validation problems, got {e}"),
+        Ok(_) => panic!("expected validation problems, got a valid site"),
+    }
+}
+
+#[test]
+fn default_site_is_the_sentvid_layout() {
+    let s = Site::default_site();
+    assert_eq!(s.sample_rate_hz, 512);
+    assert_eq!(s.block_samples, 512);
+    assert_eq!(s.bridge.spans_m, vec![6.0]);
+    assert_eq!(s.bridge.youngs_modulus_pa, 35e9);
+    assert_eq!(s.channels.len(), 16);
+    assert_eq!(s.lanes.len(), 2);
+    assert_eq!(s.lanes[0].weighing_channels, vec![1, 2, 3, 4, 5, 6]);
+    assert_eq!(s.lanes[0].fad_channels, [7, 8]);
+    assert_eq!(s.lanes[1].weighing_channels, vec![9, 10, 11, 12, 13, 14]);
+    assert_eq!(s.lanes[1].fad_channels, [15, 16]);
+    assert_eq!(s.channel(1).unwrap().scale_to_si, 1e-6);
+    assert!((s.bridge.modulus_temperature_coefficient_per_c + 0.0017).abs() < 1e-12);
+    assert_eq!(s.temperature.max_age_s, 120.0);
+}
+
+#[test]
+fn modulus_follows_temperature() {
+    let s = Site::default_site();
+    let e30 = s.bridge.modulus_at(30.0);
+    assert!((e30 / 35e9 - (1.0 - 0.017)).abs() < 1e-12);
+}
+
+#[test]
+fn sensor_off_the_bridge_is_named() {
+    let t = default_text().replacen("x = \"3.0 m\"", "x = \"7.5 m\"", 1);
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("id 1") && m.contains("sensor off the bridge")), "{p:?}");
+}
+
+#[test]
+fn bad_units_are_named() {
+    let t = default_text().replacen("units = \"microstrain\"", "units = \"volts\"", 1);
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("id 1") && m.contains("bad units") && m.contains("volts")), "{p:?}");
+    let t = default_text().replace("youngs_modulus = \"35 GPa\"", "youngs_modulus = \"35 m\"");
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("bridge.youngs_modulus") && m.contains("'m'")), "{p:?}");
+}
+
+#[test]
+fn unknown_lane_and_missing_fad_are_named() {
+    let t = default_text().replacen("lane = 1\nx = \"1.5 m\"", "lane = 3\nx = \"1.5 m\"", 1);
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("unknown lane 3")), "{p:?}");
+    assert!(p.iter().any(|m| m.contains("exactly two FAD channels, found 1")), "{p:?}");
+}
+
+#[test]
+fn non_power_of_two_rate_is_rejected() {
+    let t = default_text().replace("sample_rate_hz = 512", "sample_rate_hz = 500");
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("power of two")), "{p:?}");
+}
+
+#[test]
+fn unknown_field_is_a_parse_error_naming_it() {
+    let t = default_text().replace("[bridge]\n", "[bridge]\nyoungs_modulos = 1\n");
+    match Site::from_toml(&t, "x.toml") {
+        Err(ConfigError::Parse { message, .. }) => assert!(message.contains("youngs_modulos"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn all_problems_are_reported_at_once() {
+    let t = default_text()
+        .replace("sample_rate_hz = 512", "sample_rate_hz = 500")
+        .replace("damping_ratio = 0.03", "damping_ratio = 0.9");
+    assert!(problems(&t).len() >= 2);
+}

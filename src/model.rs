@@ -1,0 +1,216 @@
+//! The data that crosses room boundaries.
+//!
+//! Sources (the simulator, MCAP replay, the TCP feed) speak [`Block`]s; the B-WIM engine turns
+//! them into events and vehicle records. The simulator attaches the ground truth of every vehicle
+//! it plays ([`VehicleTruth`]) so that weighing, indicators and studies can be scored. These types
+//! are plain data: no behaviour beyond small helpers, SI units inside, nanoseconds since the Unix
+//! epoch for absolute time.
+
+use serde::{Deserialize, Serialize};
+
+/// Nanoseconds per second, for time arithmetic at the edges.
+pub const NS_PER_S: i64 = 1_000_000_000;
+
+/// One channel's samples within a [`Block`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChannelSamples {
+    /// Channel number as the site file names it (SiWIM numbering starts at 1).
+    pub channel: u16,
+    /// Samples in SI units (strain as a plain ratio, acceleration in m/s², deflection in m).
+    pub samples: Vec<f32>,
+    /// Per-sample validity: `false` marks a sample the logger flagged (saturated, dropped, zeroed).
+    pub valid: Vec<bool>,
+}
+
+impl ChannelSamples {
+    /// A channel whose samples are all valid.
+    pub fn all_valid(channel: u16, samples: Vec<f32>) -> Self {
+        let valid = vec![true; samples.len()];
+        Self { channel, samples, valid }
+    }
+}
+
+/// A fixed span of samples (1 s at 512 Hz by default) of every channel of a site.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Block {
+    /// Sequence number of the block within its stream, starting at 0; a gap means lost blocks.
+    pub seq: u64,
+    /// Time of the first sample, ns since the Unix epoch.
+    pub start_ns: i64,
+    /// Sampling rate in Hz; a power of two, as in SiWIM.
+    pub sample_rate_hz: u32,
+    /// One entry per site channel, in the site's channel order; every entry has the same length.
+    pub channels: Vec<ChannelSamples>,
+    /// Latest internal deck temperature reading, °C, if one is fresh.
+    pub temperature_c: Option<f64>,
+    /// Age of that temperature reading at the block start, s.
+    pub temperature_age_s: Option<f64>,
+}
+
+impl Block {
+    /// Number of samples per channel.
+    pub fn len(&self) -> usize {
+        self.channels.first().map_or(0, |c| c.samples.len())
+    }
+
+    /// True when the block holds no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Duration of the block in ns.
+    pub fn duration_ns(&self) -> i64 {
+        self.len() as i64 * NS_PER_S / i64::from(self.sample_rate_hz.max(1))
+    }
+
+    /// The samples of channel number `channel`, if the block has it.
+    pub fn channel(&self, channel: u16) -> Option<&ChannelSamples> {
+        self.channels.iter().find(|c| c.channel == channel)
+    }
+}
+
+/// A temperature reading from the site's temperature box (arrives separately from the blocks).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TemperatureReading {
+    /// Time of the reading, ns since the Unix epoch.
+    pub time_ns: i64,
+    /// Sensor name from the site file.
+    pub sensor: u16,
+    /// Temperature in °C.
+    pub celsius: f64,
+}
+
+/// The kind of vehicle model the simulator used, and the axle-group class it belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehicleKind {
+    /// One axle on a quarter-car (seed-000 Table 2); used by feasibility studies.
+    QuarterCar,
+    /// Two independent quarter-cars, no pitch coupling (seed-000 §1.3).
+    TwoQuarterCars,
+    /// Two-axle half-car with bounce and pitch (seed-000 Table 3).
+    HalfCar,
+    /// Two-axle rigid truck, class `11`.
+    Rigid2,
+    /// Three-axle rigid truck with a rear tandem, class `12`.
+    Rigid3,
+    /// Four-axle rigid truck (front tandem, rear tandem), class `22`.
+    Rigid4,
+    /// Five-axle articulated truck: tractor with two single axles, semi-trailer tridem, class `113`.
+    Artic5,
+}
+
+impl VehicleKind {
+    /// Every kind, for iteration in tests and tables.
+    pub const ALL: [VehicleKind; 7] = [
+        VehicleKind::QuarterCar,
+        VehicleKind::TwoQuarterCars,
+        VehicleKind::HalfCar,
+        VehicleKind::Rigid2,
+        VehicleKind::Rigid3,
+        VehicleKind::Rigid4,
+        VehicleKind::Artic5,
+    ];
+
+    /// Number of axles.
+    pub fn axle_count(self) -> usize {
+        match self {
+            VehicleKind::QuarterCar => 1,
+            VehicleKind::TwoQuarterCars | VehicleKind::HalfCar | VehicleKind::Rigid2 => 2,
+            VehicleKind::Rigid3 => 3,
+            VehicleKind::Rigid4 => 4,
+            VehicleKind::Artic5 => 5,
+        }
+    }
+
+    /// SiWIM-style axle-group class code: one digit per group, the digit being the number of
+    /// axles in the group (`113` = single, single, tridem).
+    pub fn class_code(self) -> &'static str {
+        match self {
+            VehicleKind::QuarterCar => "1",
+            VehicleKind::TwoQuarterCars | VehicleKind::HalfCar | VehicleKind::Rigid2 => "11",
+            VehicleKind::Rigid3 => "12",
+            VehicleKind::Rigid4 => "22",
+            VehicleKind::Artic5 => "113",
+        }
+    }
+}
+
+/// The ground truth of one simulated vehicle, kept with everything the simulator plays.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleTruth {
+    /// Vehicle number within the simulation run, from 0.
+    pub id: u64,
+    /// Time the first axle reaches the start of the bridge (x = 0 of its lane), ns since epoch.
+    pub arrival_ns: i64,
+    /// Lane number as the site file names it.
+    pub lane: u8,
+    /// Constant speed, m/s.
+    pub speed_mps: f64,
+    /// Vehicle model used.
+    pub kind: VehicleKind,
+    /// Axle-group class code (`11`, `12`, `113`, …).
+    pub class: String,
+    /// Static axle loads, N, front to rear.
+    pub axle_loads_n: Vec<f64>,
+    /// Distances between consecutive axles, m (one fewer than axles).
+    pub spacings_m: Vec<f64>,
+    /// Gross vehicle weight, N (the sum of the static axle loads).
+    pub gvw_n: f64,
+    /// Internal deck temperature when the vehicle crossed, °C.
+    pub temperature_c: f64,
+    /// Global stiffness factor of the bridge when the vehicle crossed (1 = healthy, at T_ref).
+    pub stiffness_factor: f64,
+}
+
+impl VehicleTruth {
+    /// Distance from the first axle to each axle, m (0 for the first).
+    pub fn axle_offsets_m(&self) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.axle_loads_n.len());
+        let mut d = 0.0;
+        out.push(0.0);
+        for s in &self.spacings_m {
+            d += s;
+            out.push(d);
+        }
+        out
+    }
+
+    /// Overall axle-base length (first to last axle), m.
+    pub fn wheelbase_m(&self) -> f64 {
+        self.spacings_m.iter().sum()
+    }
+}
+
+/// Standard gravity, m/s².
+pub const G: f64 = 9.80665;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn class_codes_count_axles() {
+        for k in VehicleKind::ALL {
+            let digits: usize = k
+                .class_code()
+                .chars()
+                .map(|c| c.to_digit(10).unwrap() as usize)
+                .sum();
+            assert_eq!(digits, k.axle_count(), "{k:?}");
+        }
+    }
+
+    #[test]
+    fn block_duration_is_len_over_rate() {
+        let b = Block {
+            seq: 0,
+            start_ns: 0,
+            sample_rate_hz: 512,
+            channels: vec![ChannelSamples::all_valid(1, vec![0.0; 512])],
+            temperature_c: None,
+            temperature_age_s: None,
+        };
+        assert_eq!(b.duration_ns(), NS_PER_S);
+    }
+}
