@@ -182,6 +182,158 @@ impl VehicleTruth {
     }
 }
 
+/// Everything a source emits, in time order: what the simulator plays, what a recording holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SourceItem {
+    Block(Block),
+    Temperature(TemperatureReading),
+    /// Ground truth of a vehicle (simulator only), emitted before its first axle reaches the bridge.
+    Truth(VehicleTruth),
+}
+
+/// SiWIM-like warning bits on a vehicle record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct WarningFlags(pub u32);
+
+impl WarningFlags {
+    /// More than one vehicle on the bridge during the event.
+    pub const MULTIPLE_PRESENCE: u32 = 1 << 0;
+    /// The Moses solve gave a negative axle load.
+    pub const NEGATIVE_LOAD: u32 = 1 << 1;
+    /// An axle or the gross weight exceeds the configured legal limit.
+    pub const OVERLOAD: u32 = 1 << 2;
+    /// Reduced χ² of the fit well above the running mean.
+    pub const POOR_FIT: u32 = 1 << 3;
+    /// Invalid (flagged, NaN or saturated) samples inside the event.
+    pub const INVALID_SAMPLES: u32 = 1 << 4;
+    /// No fresh temperature reading.
+    pub const MISSING_TEMPERATURE: u32 = 1 << 5;
+    /// Speed from cross-correlation and from axle timing disagree.
+    pub const SPEED_MISMATCH: u32 = 1 << 6;
+    /// The event was split from a multiple-presence event.
+    pub const SPLIT: u32 = 1 << 7;
+    /// Tikhonov regularisation was needed (ill-conditioned axle layout).
+    pub const REGULARISED: u32 = 1 << 8;
+    /// No influence-line calibration: weights come from the theoretical line.
+    pub const UNCALIBRATED: u32 = 1 << 9;
+    /// A channel of the lane was dead or flat during the event.
+    pub const DEAD_CHANNEL: u32 = 1 << 10;
+    /// Axle detection was unsure (e.g. peaks on the two FAD sensors disagree in number).
+    pub const AXLES_UNCERTAIN: u32 = 1 << 11;
+
+    /// Names of the bits, in bit order, for the API and logs.
+    pub const NAMES: [(u32, &'static str); 12] = [
+        (Self::MULTIPLE_PRESENCE, "multiple_presence"),
+        (Self::NEGATIVE_LOAD, "negative_load"),
+        (Self::OVERLOAD, "overload"),
+        (Self::POOR_FIT, "poor_fit"),
+        (Self::INVALID_SAMPLES, "invalid_samples"),
+        (Self::MISSING_TEMPERATURE, "missing_temperature"),
+        (Self::SPEED_MISMATCH, "speed_mismatch"),
+        (Self::SPLIT, "split"),
+        (Self::REGULARISED, "regularised"),
+        (Self::UNCALIBRATED, "uncalibrated"),
+        (Self::DEAD_CHANNEL, "dead_channel"),
+        (Self::AXLES_UNCERTAIN, "axles_uncertain"),
+    ];
+
+    pub fn set(&mut self, bit: u32) {
+        self.0 |= bit;
+    }
+
+    pub fn has(self, bit: u32) -> bool {
+        self.0 & bit != 0
+    }
+
+    /// The names of the bits that are set.
+    pub fn names(self) -> Vec<&'static str> {
+        Self::NAMES
+            .iter()
+            .filter(|(b, _)| self.has(*b))
+            .map(|(_, n)| *n)
+            .collect()
+    }
+}
+
+/// One Moses solve: axle loads from a measured response and an influence line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeighResult {
+    /// Inferred axle loads, N, front to rear.
+    pub axle_loads_n: Vec<f64>,
+    /// Sum of the axle loads, N.
+    pub gvw_n: f64,
+    /// Reduced χ² of the fit (residual sum of squares over degrees of freedom, divided by the
+    /// noise variance estimated from the idle signal).
+    pub reduced_chi2: f64,
+    /// 2-norm condition number of the design matrix.
+    pub condition_number: f64,
+    /// Tikhonov parameter used (0 when none was needed).
+    pub regularisation: f64,
+}
+
+/// What the weighing made of one vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleRecord {
+    /// Time the first axle crossed the start of the bridge, ns since epoch. With `lane` it is the
+    /// record's natural key: replaying the same data gives the same key.
+    pub time_ns: i64,
+    pub lane: u8,
+    pub speed_mps: f64,
+    /// Distances between consecutive axles, m.
+    pub spacings_m: Vec<f64>,
+    /// Axle-group class code (`11`, `12`, `113`, …).
+    pub class: String,
+    /// Internal deck temperature, °C, if a fresh reading existed.
+    pub temperature_c: Option<f64>,
+    /// Classic strain B-WIM.
+    pub strain: WeighResult,
+    /// Acceleration-based B-WIM (seed-000), when the lane has an acceleration signal and line.
+    pub acceleration: Option<WeighResult>,
+    /// First natural frequency from the free vibration after the vehicle left, Hz.
+    pub free_vibration_hz: Option<f64>,
+    pub flags: WarningFlags,
+    /// Simulator ground-truth id, when known.
+    pub truth_id: Option<u64>,
+}
+
+impl VehicleRecord {
+    pub fn axle_count(&self) -> usize {
+        self.strain.axle_loads_n.len()
+    }
+}
+
+/// The signals of one event, kept with its record for inspection (dashboard, `analyze`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventSignals {
+    pub start_ns: i64,
+    pub sample_rate_hz: u32,
+    /// Sum of the lane's weighing channels, strain.
+    pub weighing_sum: Vec<f32>,
+    /// The Moses fit of `weighing_sum`.
+    pub weighing_fit: Vec<f32>,
+    /// Derived (or measured) acceleration used by acceleration B-WIM.
+    pub acceleration: Vec<f32>,
+    /// The Moses fit of `acceleration`.
+    pub acceleration_fit: Vec<f32>,
+    /// The two FAD channels, upstream first.
+    pub fad: [Vec<f32>; 2],
+    /// Sample index (fractional) at which each axle passed the first FAD sensor.
+    pub axle_samples: Vec<f64>,
+}
+
+/// An event the engine could not weigh, with the reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RejectedEvent {
+    pub start_ns: i64,
+    pub end_ns: i64,
+    pub lane: Option<u8>,
+    /// Machine-readable reason (`no_axles`, `too_short`, `dead_channel`, …).
+    pub reason: String,
+    /// Human-readable detail.
+    pub detail: String,
+}
+
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
 

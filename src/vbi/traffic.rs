@@ -1,0 +1,1 @@
+//! Synthetic traffic: the vehicles the simulator plays, with their ground truth.
