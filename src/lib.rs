@@ -9,5 +9,7 @@ pub mod cli;
 pub mod config;
 pub mod ingest;
 pub mod model;
+pub mod monitor;
+pub mod wim;
 pub mod signal;
 pub mod vbi;

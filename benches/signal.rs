@@ -1,0 +1,8 @@
+//! Criterion benchmarks of the `signal` room (filled in by the room's work).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn benches(_c: &mut Criterion) {}
+
+criterion_group!(group, benches);
+criterion_main!(group);

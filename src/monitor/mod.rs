@@ -1,0 +1,1 @@
+//! placeholder: the monitor room (see ARCHITECTURE.md).

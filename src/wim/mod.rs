@@ -1,0 +1,1 @@
+//! placeholder: the wim room (see ARCHITECTURE.md).
