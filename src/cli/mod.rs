@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+pub mod damage_spec;
 pub mod simulate;
 
 /// Exit code for a configuration error (bad site file, bad flags).
