@@ -11,7 +11,9 @@
 //! - [`environment`]: internal deck temperature, a seasonal plus a daily cycle.
 //! - [`damage`]: global and local stiffness-loss scenarios over time.
 
+pub mod beam;
 pub mod damage;
 pub mod environment;
+pub mod integrate;
 pub mod road;
 pub mod traffic;
