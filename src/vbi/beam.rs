@@ -145,6 +145,20 @@ impl ModalBasis {
             .collect()
     }
 
+    /// The first `n_modes` modes only (all of them if `n_modes` exceeds the count). A reduced
+    /// basis is cheaper to integrate; the static error of dropping the higher modes is tested
+    /// against the series of the closed form (see the module tests).
+    pub fn truncated(&self, n_modes: usize) -> ModalBasis {
+        let n = n_modes.min(self.mode_count());
+        ModalBasis {
+            omega_rad_s: self.omega_rad_s.rows(0, n).into_owned(),
+            shapes: self.shapes.columns(0, n).into_owned(),
+            modal_damping: self.modal_damping.rows(0, n).into_owned(),
+            rayleigh_alpha: self.rayleigh_alpha,
+            rayleigh_beta: self.rayleigh_beta,
+        }
+    }
+
     /// A row over the free DOFs mapped into modal coordinates: value = Σ_n (row·φ_n) q_n.
     /// Returns the n_modes-long vector `Φᵀ·rowᵀ` (for loads: modal force = −P·this).
     pub fn project_row(&self, row: &SparseRow) -> DVector<f64> {
@@ -1085,6 +1099,38 @@ mod tests {
         // At speed parameter α = πv/(ω₁L) = 0.063 the peak is near the static PL³/48EI.
         let static_mid = p * l.powi(3) / (48.0 * ei);
         assert!(peak > 0.95 * static_mid && peak < 1.3 * static_mid);
+    }
+
+    #[test]
+    fn truncated_modal_static_deflection_matches_the_series() {
+        let b = seed000_bridge();
+        let beam = Beam::new(&b, None).unwrap();
+        let basis = beam.modal(1.0, 0.03, [1, 2]).unwrap();
+        let row = beam.displacement_row(3.0);
+        let f = beam.point_load(1e5, 3.0);
+        // Modal static response u = Σ φ_n φ_nᵀ f / ω_n².
+        let modal_static = |m: &ModalBasis| {
+            let q = m.shapes.transpose() * &f;
+            let q = DVector::from_iterator(
+                q.len(),
+                q.iter().zip(m.omega_rad_s.iter()).map(|(a, w)| a / (w * w)),
+            );
+            row.dot((&m.shapes * q).as_slice())
+        };
+        let full = row.dot(beam.static_displacement(1.0, 1e5, 3.0).as_slice());
+        assert!(rel(modal_static(&basis), full) < 1e-9);
+        // Sine-series of the closed form at mid-span: w ∝ Σ_{odd n} 1/n⁴, total π⁴/96. Modes 1–5
+        // hold n = 1, 3, 5: (1 + 3⁻⁴ + 5⁻⁴)/(π⁴/96) = 0.99928 of the static deflection.
+        let five = basis.truncated(5);
+        assert_eq!(five.mode_count(), 5);
+        assert_eq!(five.shapes.ncols(), 5);
+        let ratio_ref = (1.0 + 1.0 / 81.0 + 1.0 / 625.0) / (PI.powi(4) / 96.0);
+        assert!(
+            (modal_static(&five) / full - ratio_ref).abs() < 1e-4,
+            "{}",
+            modal_static(&five) / full
+        );
+        assert_eq!(basis.truncated(1000).mode_count(), 60);
     }
 
     #[test]
