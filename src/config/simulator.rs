@@ -3,12 +3,14 @@
 //! Real sites ignore this section. Plain numbers in SI units with the unit in the key name; every
 //! field has a documented default (see `docs/physics.md` for their sources), so the section may be
 //! left out entirely.
+// `!(x >= 0.0)` is deliberate throughout: unlike `x < 0.0` it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use serde::{Deserialize, Serialize};
 
 use super::Channel;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimulatorConfig {
     pub integration: IntegrationConfig,
@@ -20,26 +22,16 @@ pub struct SimulatorConfig {
     pub damage: Vec<DamageScenario>,
 }
 
-impl Default for SimulatorConfig {
-    fn default() -> Self {
-        Self {
-            integration: IntegrationConfig::default(),
-            road: RoadConfig::default(),
-            sensors: SensorModelConfig::default(),
-            traffic: TrafficConfig::default(),
-            environment: EnvironmentConfig::default(),
-            damage: Vec::new(),
-        }
-    }
-}
-
 impl SimulatorConfig {
     /// Problems with the section, each a sentence naming the field.
-    pub fn validate(&self, _channels: &[Channel]) -> Vec<String> {
+    pub fn validate(&self, channels: &[Channel]) -> Vec<String> {
         let mut out = Vec::new();
         let i = &self.integration;
         if i.substeps == 0 || i.substeps > 64 {
-            out.push(format!("integration.substeps must be 1..=64, got {}", i.substeps));
+            out.push(format!(
+                "integration.substeps must be 1..=64, got {}",
+                i.substeps
+            ));
         }
         if i.scheme == Scheme::WilsonTheta && !(1.37..=2.0).contains(&i.wilson_theta) {
             out.push(format!(
@@ -47,22 +39,14 @@ impl SimulatorConfig {
                 i.wilson_theta
             ));
         }
-        let r = &self.road;
-        if !(r.approach_m >= 0.0) {
-            out.push(format!("road.approach_m must be ≥ 0, got {}", r.approach_m));
-        }
-        if !(r.tyre_patch_m >= 0.0) {
-            out.push(format!("road.tyre_patch_m must be ≥ 0, got {}", r.tyre_patch_m));
-        }
-        if let RoadProfileConfig::Iso8608 { class, .. } = &r.profile
-            && !matches!(class.as_str(), "A" | "B" | "C" | "D" | "E" | "F" | "G" | "H")
-        {
-            out.push(format!("road.profile.class must be one of A..H, got '{class}'"));
-        }
+        self.road.validate(&mut out);
         let s = &self.sensors;
         for (name, v) in [
             ("sensors.strain_noise_std", s.strain_noise_std),
-            ("sensors.acceleration_noise_std_mps2", s.acceleration_noise_std_mps2),
+            (
+                "sensors.acceleration_noise_std_mps2",
+                s.acceleration_noise_std_mps2,
+            ),
             ("sensors.deflection_noise_std_m", s.deflection_noise_std_m),
             ("sensors.drift_std", s.drift_std),
         ] {
@@ -71,12 +55,18 @@ impl SimulatorConfig {
             }
         }
         if !(s.fad_kernel_width_m > 0.0) {
-            out.push(format!("sensors.fad_kernel_width_m must be > 0, got {}", s.fad_kernel_width_m));
+            out.push(format!(
+                "sensors.fad_kernel_width_m must be > 0, got {}",
+                s.fad_kernel_width_m
+            ));
         }
+        let mut lanes: Vec<u8> = channels.iter().filter_map(|c| c.lane).collect();
+        lanes.sort_unstable();
+        lanes.dedup();
+        self.traffic.validate(lanes.len(), &mut out);
+        self.environment.validate(&mut out);
         for (k, d) in self.damage.iter().enumerate() {
-            if !(0.0..1.0).contains(&d.loss) {
-                out.push(format!("damage[{k}].loss must be in [0, 1), got {}", d.loss));
-            }
+            d.validate(k, &mut out);
         }
         out
     }
@@ -114,17 +104,33 @@ impl Default for IntegrationConfig {
     }
 }
 
-/// Road surface in each lane's wheel path.
+/// Road surface in each lane's wheel path (see `docs/road-and-traffic.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RoadProfileConfig {
     /// Perfectly smooth road, r ≡ 0.
     Smooth,
-    /// ISO 8608 class (A–H) at the class-centre level, random phases from `seed`.
+    /// ISO 8608 class (A–H) at the class-centre level, random phases from `seed` (mixed with the
+    /// run seed and the lane id, so lanes differ).
     Iso8608 { class: String, seed: u64 },
-    /// A measured longitudinal profile: CSV with columns `x_m,elevation_m` (x from the start of
-    /// the approach).
-    Csv { path: String },
+    /// A measured longitudinal profile: CSV with columns `x_m,elevation_m` (header optional, `#`
+    /// comments), the same for every lane.
+    Csv {
+        path: String,
+        /// The file's x of the bridge entry, m (lane x = file x − entry_x_m).
+        #[serde(default)]
+        entry_x_m: f64,
+        /// Remove the least-squares line (grade) before use.
+        #[serde(default = "default_true")]
+        detrend: bool,
+        /// Gaussian low-pass standard deviation against scanner noise, m (0 = none; seed-002).
+        #[serde(default)]
+        lowpass_sigma_m: f64,
+    },
+}
+
+fn default_true() -> bool {
+    true
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,16 +139,100 @@ pub struct RoadConfig {
     pub profile: RoadProfileConfig,
     /// Approach length before the bridge, m.
     pub approach_m: f64,
+    /// Extra road before the approach and after the bridge, m (room for the longest vehicle's
+    /// rear axles and for the run-out).
+    pub margin_m: f64,
     /// Tyre-patch moving-average length, m (0 = none).
     pub tyre_patch_m: f64,
+    /// Grid spacing of generated and resampled profiles, m.
+    pub dx_m: f64,
+    /// Spatial-frequency band of ISO 8608 synthesis, cycle/m.
+    pub band_cpm: [f64; 2],
 }
 
 impl Default for RoadConfig {
     fn default() -> Self {
         Self {
-            profile: RoadProfileConfig::Iso8608 { class: "A".into(), seed: 1 },
+            profile: RoadProfileConfig::Iso8608 {
+                class: "A".into(),
+                seed: 1,
+            },
             approach_m: 100.0,
+            margin_m: 25.0,
             tyre_patch_m: 0.24,
+            dx_m: 0.01,
+            band_cpm: [0.01, 10.0],
+        }
+    }
+}
+
+impl RoadConfig {
+    /// Problems with the road section.
+    pub fn validate(&self, out: &mut Vec<String>) {
+        if !(self.approach_m >= 0.0 && self.approach_m.is_finite()) {
+            out.push(format!(
+                "road.approach_m must be ≥ 0, got {}",
+                self.approach_m
+            ));
+        }
+        if !(self.margin_m >= 0.0 && self.margin_m.is_finite()) {
+            out.push(format!("road.margin_m must be ≥ 0, got {}", self.margin_m));
+        }
+        if !(self.tyre_patch_m >= 0.0 && self.tyre_patch_m < 2.0) {
+            out.push(format!(
+                "road.tyre_patch_m must be in [0, 2) m, got {}",
+                self.tyre_patch_m
+            ));
+        }
+        if !(self.dx_m > 0.0 && self.dx_m <= 0.1) {
+            out.push(format!(
+                "road.dx_m must be in (0, 0.1] m, got {}",
+                self.dx_m
+            ));
+        }
+        let [lo, hi] = self.band_cpm;
+        if !(lo > 0.0 && hi > lo) {
+            out.push(format!(
+                "road.band_cpm must satisfy 0 < min < max, got [{lo}, {hi}]"
+            ));
+        } else if self.dx_m > 0.0 && hi > 0.5 / self.dx_m + 1e-9 {
+            out.push(format!(
+                "road.band_cpm max {hi} cycle/m exceeds the Nyquist frequency {} of road.dx_m",
+                0.5 / self.dx_m
+            ));
+        }
+        match &self.profile {
+            RoadProfileConfig::Iso8608 { class, .. } => {
+                if !matches!(
+                    class.as_str(),
+                    "A" | "B" | "C" | "D" | "E" | "F" | "G" | "H"
+                ) {
+                    out.push(format!(
+                        "road.profile.class must be one of A..H, got '{class}'"
+                    ));
+                }
+            }
+            RoadProfileConfig::Csv {
+                path,
+                lowpass_sigma_m,
+                entry_x_m,
+                ..
+            } => {
+                if path.trim().is_empty() {
+                    out.push("road.profile.path must name a CSV file".to_string());
+                }
+                if !(*lowpass_sigma_m >= 0.0 && lowpass_sigma_m.is_finite()) {
+                    out.push(format!(
+                        "road.profile.lowpass_sigma_m must be ≥ 0, got {lowpass_sigma_m}"
+                    ));
+                }
+                if !entry_x_m.is_finite() {
+                    out.push(format!(
+                        "road.profile.entry_x_m must be finite, got {entry_x_m}"
+                    ));
+                }
+            }
+            RoadProfileConfig::Smooth => {}
         }
     }
 }
@@ -182,7 +272,7 @@ impl Default for SensorModelConfig {
     }
 }
 
-/// Traffic generation (Šentvid-like by default).
+/// Traffic generation (Šentvid-like by default; sources in `docs/road-and-traffic.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrafficConfig {
@@ -190,7 +280,8 @@ pub struct TrafficConfig {
     pub vehicles_per_day: f64,
     /// Share of vehicles in each lane, by lane order in the site file.
     pub lane_shares: Vec<f64>,
-    /// Relative flow in each hour of the day (24 values; normalised).
+    /// Relative flow in each hour of the day (24 values, hour 0 = 00:00–01:00 of the simulation
+    /// clock, UTC; normalised).
     pub hourly_profile: Vec<f64>,
     /// Share of each class (`11`, `12`, `22`, `113`), normalised.
     pub class_mix: Vec<ClassShare>,
@@ -200,6 +291,13 @@ pub struct TrafficConfig {
     pub speed_range_mps: [f64; 2],
     /// Minimum time headway between two vehicles in the same lane, s.
     pub min_headway_s: f64,
+    /// Play only this class (e.g. `"113"`), ignoring the mix.
+    pub only_class: Option<String>,
+    /// Play single-presence traffic only: one vehicle on the bridge at a time (accuracy tests).
+    pub single_presence: bool,
+    /// In single-presence mode, the minimum gap between a vehicle leaving the bridge and the next
+    /// arriving, s.
+    pub single_presence_gap_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -215,24 +313,146 @@ impl Default for TrafficConfig {
             vehicles_per_day: 1090.0,
             lane_shares: vec![0.8, 0.2],
             hourly_profile: vec![
-                0.3, 0.25, 0.25, 0.3, 0.5, 0.9, 1.3, 1.5, 1.5, 1.45, 1.4, 1.4, 1.35, 1.4, 1.4, 1.35,
-                1.3, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.35,
+                0.3, 0.25, 0.25, 0.3, 0.5, 0.9, 1.3, 1.5, 1.5, 1.45, 1.4, 1.4, 1.35, 1.4, 1.4,
+                1.35, 1.3, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.35,
             ],
             class_mix: vec![
-                ClassShare { class: "11".into(), share: 0.25 },
-                ClassShare { class: "12".into(), share: 0.12 },
-                ClassShare { class: "22".into(), share: 0.08 },
-                ClassShare { class: "113".into(), share: 0.55 },
+                ClassShare {
+                    class: "11".into(),
+                    share: 0.25,
+                },
+                ClassShare {
+                    class: "12".into(),
+                    share: 0.12,
+                },
+                ClassShare {
+                    class: "22".into(),
+                    share: 0.08,
+                },
+                ClassShare {
+                    class: "113".into(),
+                    share: 0.55,
+                },
             ],
-            speed_mean_mps: 24.3,
-            speed_std_mps: 1.6,
+            // seed-000: 23.5–25.5 m/s holds 70 % of speeds → σ = 1/1.036 ≈ 0.97 m/s.
+            speed_mean_mps: 24.5,
+            speed_std_mps: 0.97,
             speed_range_mps: [15.0, 33.0],
             min_headway_s: 1.0,
+            only_class: None,
+            single_presence: false,
+            single_presence_gap_s: 2.0,
         }
     }
 }
 
-/// Internal deck temperature: a seasonal plus a daily cycle.
+const TRAFFIC_CLASSES: [&str; 4] = ["11", "12", "22", "113"];
+
+impl TrafficConfig {
+    /// Problems with the traffic section for a site of `n_lanes` lanes.
+    pub fn validate(&self, n_lanes: usize, out: &mut Vec<String>) {
+        if !(self.vehicles_per_day > 0.0 && self.vehicles_per_day.is_finite()) {
+            out.push(format!(
+                "traffic.vehicles_per_day must be > 0, got {}",
+                self.vehicles_per_day
+            ));
+        }
+        if self.lane_shares.len() != n_lanes {
+            out.push(format!(
+                "traffic.lane_shares needs one share per lane ({n_lanes}), got {}",
+                self.lane_shares.len()
+            ));
+        }
+        if self
+            .lane_shares
+            .iter()
+            .any(|s| !(*s >= 0.0 && s.is_finite()))
+            || !(self.lane_shares.iter().sum::<f64>() > 0.0)
+        {
+            out.push(format!(
+                "traffic.lane_shares must be ≥ 0 with a positive sum, got {:?}",
+                self.lane_shares
+            ));
+        }
+        if self.hourly_profile.len() != 24 {
+            out.push(format!(
+                "traffic.hourly_profile needs 24 values, got {}",
+                self.hourly_profile.len()
+            ));
+        }
+        if self
+            .hourly_profile
+            .iter()
+            .any(|s| !(*s >= 0.0 && s.is_finite()))
+            || !(self.hourly_profile.iter().sum::<f64>() > 0.0)
+        {
+            out.push("traffic.hourly_profile values must be ≥ 0 with a positive sum".to_string());
+        }
+        if self.class_mix.is_empty() && self.only_class.is_none() {
+            out.push("traffic.class_mix must list at least one class".to_string());
+        }
+        for (k, c) in self.class_mix.iter().enumerate() {
+            if !TRAFFIC_CLASSES.contains(&c.class.as_str()) {
+                out.push(format!(
+                    "traffic.class_mix[{k}].class must be one of 11, 12, 22, 113, got '{}'",
+                    c.class
+                ));
+            }
+            if !(c.share >= 0.0 && c.share.is_finite()) {
+                out.push(format!(
+                    "traffic.class_mix[{k}].share must be ≥ 0, got {}",
+                    c.share
+                ));
+            }
+            if self.class_mix[..k].iter().any(|d| d.class == c.class) {
+                out.push(format!("traffic.class_mix lists class '{}' twice", c.class));
+            }
+        }
+        if self.only_class.is_none() && !(self.class_mix.iter().map(|c| c.share).sum::<f64>() > 0.0)
+        {
+            out.push("traffic.class_mix shares must have a positive sum".to_string());
+        }
+        if let Some(c) = &self.only_class
+            && !TRAFFIC_CLASSES.contains(&c.as_str())
+        {
+            out.push(format!(
+                "traffic.only_class must be one of 11, 12, 22, 113, got '{c}'"
+            ));
+        }
+        let [lo, hi] = self.speed_range_mps;
+        if !(lo > 0.0 && hi > lo && hi.is_finite()) {
+            out.push(format!(
+                "traffic.speed_range_mps must satisfy 0 < min < max, got [{lo}, {hi}]"
+            ));
+        } else if !(self.speed_mean_mps >= lo && self.speed_mean_mps <= hi) {
+            out.push(format!(
+                "traffic.speed_mean_mps {} must lie inside speed_range_mps [{lo}, {hi}]",
+                self.speed_mean_mps
+            ));
+        }
+        if !(self.speed_std_mps > 0.0 && self.speed_std_mps.is_finite()) {
+            out.push(format!(
+                "traffic.speed_std_mps must be > 0, got {}",
+                self.speed_std_mps
+            ));
+        }
+        if !(self.min_headway_s >= 0.0 && self.min_headway_s.is_finite()) {
+            out.push(format!(
+                "traffic.min_headway_s must be ≥ 0, got {}",
+                self.min_headway_s
+            ));
+        }
+        if !(self.single_presence_gap_s >= 0.0 && self.single_presence_gap_s.is_finite()) {
+            out.push(format!(
+                "traffic.single_presence_gap_s must be ≥ 0, got {}",
+                self.single_presence_gap_s
+            ));
+        }
+    }
+}
+
+/// Internal deck temperature: a seasonal plus a daily cycle plus a smooth random weather
+/// component (see `docs/road-and-traffic.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvironmentConfig {
@@ -245,6 +465,10 @@ pub struct EnvironmentConfig {
     pub warmest_day: f64,
     /// Hour of the day of the daily maximum.
     pub warmest_hour: f64,
+    /// Standard deviation of the slow random weather component, °C (0 = none).
+    pub weather_std_c: f64,
+    /// Correlation time of the weather component, days.
+    pub weather_correlation_days: f64,
 }
 
 impl Default for EnvironmentConfig {
@@ -256,6 +480,38 @@ impl Default for EnvironmentConfig {
             daily_amplitude_c: 4.0,
             warmest_day: 200.0,
             warmest_hour: 16.0,
+            weather_std_c: 0.0,
+            weather_correlation_days: 3.0,
+        }
+    }
+}
+
+impl EnvironmentConfig {
+    /// Problems with the environment section.
+    pub fn validate(&self, out: &mut Vec<String>) {
+        for (name, v) in [
+            ("environment.annual_mean_c", self.annual_mean_c),
+            ("environment.warmest_day", self.warmest_day),
+            ("environment.warmest_hour", self.warmest_hour),
+        ] {
+            if !v.is_finite() {
+                out.push(format!("{name} must be finite, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("environment.annual_amplitude_c", self.annual_amplitude_c),
+            ("environment.daily_amplitude_c", self.daily_amplitude_c),
+            ("environment.weather_std_c", self.weather_std_c),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                out.push(format!("{name} must be ≥ 0, got {v}"));
+            }
+        }
+        if !(self.weather_correlation_days > 0.0 && self.weather_correlation_days.is_finite()) {
+            out.push(format!(
+                "environment.weather_correlation_days must be > 0, got {}",
+                self.weather_correlation_days
+            ));
         }
     }
 }
@@ -287,4 +543,38 @@ pub enum DamageKind {
     Global,
     /// Loss of EI in the elements between `x_start_m` and `x_end_m` (seed-003).
     Local,
+}
+
+impl DamageScenario {
+    /// Problems with scenario number `k`.
+    pub fn validate(&self, k: usize, out: &mut Vec<String>) {
+        if !(0.0..1.0).contains(&self.loss) {
+            out.push(format!(
+                "damage[{k}].loss must be in [0, 1), got {}",
+                self.loss
+            ));
+        }
+        if !self.start_s.is_finite() {
+            out.push(format!(
+                "damage[{k}].start_s must be finite, got {}",
+                self.start_s
+            ));
+        }
+        if !(self.ramp_s >= 0.0 && self.ramp_s.is_finite()) {
+            out.push(format!(
+                "damage[{k}].ramp_s must be ≥ 0, got {}",
+                self.ramp_s
+            ));
+        }
+        if self.kind == DamageKind::Local
+            && !(self.x_start_m.is_finite()
+                && self.x_end_m.is_finite()
+                && self.x_end_m > self.x_start_m)
+        {
+            out.push(format!(
+                "damage[{k}] is local and needs x_start_m < x_end_m, got [{}, {}]",
+                self.x_start_m, self.x_end_m
+            ));
+        }
+    }
 }
