@@ -15,7 +15,9 @@ pub struct DamageSchedule {
 
 impl DamageSchedule {
     pub fn new(scenarios: &[DamageScenario]) -> Self {
-        Self { scenarios: scenarios.to_vec() }
+        Self {
+            scenarios: scenarios.to_vec(),
+        }
     }
 
     /// Fraction of scenario `d`'s loss that is in effect at `t_s`.
@@ -27,6 +29,23 @@ impl DamageSchedule {
         } else {
             ((t_s - d.start_s) / d.ramp_s).min(1.0)
         }
+    }
+
+    /// The scenarios, in order.
+    pub fn scenarios(&self) -> &[DamageScenario] {
+        &self.scenarios
+    }
+
+    /// True when no scenario changes anything (every loss is 0 or there is none).
+    pub fn is_healthy(&self) -> bool {
+        self.scenarios.iter().all(|d| d.loss == 0.0)
+    }
+
+    /// True when some local scenario exists (the caller then needs per-element factors).
+    pub fn has_local(&self) -> bool {
+        self.scenarios
+            .iter()
+            .any(|d| d.kind == DamageKind::Local && d.loss != 0.0)
     }
 
     /// Global stiffness factor (1 = healthy) at `t_s` seconds after the simulation start.
@@ -66,7 +85,14 @@ mod tests {
     use super::*;
 
     fn scen(kind: DamageKind, start: f64, ramp: f64, loss: f64) -> DamageScenario {
-        DamageScenario { kind, start_s: start, ramp_s: ramp, loss, x_start_m: 2.8, x_end_m: 3.2 }
+        DamageScenario {
+            kind,
+            start_s: start,
+            ramp_s: ramp,
+            loss,
+            x_start_m: 2.8,
+            x_end_m: 3.2,
+        }
     }
 
     #[test]
@@ -86,5 +112,27 @@ mod tests {
         assert_eq!(f, vec![1.0, 0.7, 0.7, 1.0]);
         assert_eq!(s.global_factor(1.0), 1.0);
         assert!(s.local_changes_between(-1.0, 1.0));
+        assert!(s.has_local() && !s.is_healthy());
+    }
+
+    #[test]
+    fn scenarios_multiply() {
+        // A 3 % step and a 10 % ramp half done: (1 − 0.03)·(1 − 0.05) = 0.9215 (hand calculation).
+        let s = DamageSchedule::new(&[
+            scen(DamageKind::Global, 0.0, 0.0, 0.03),
+            scen(DamageKind::Global, 0.0, 100.0, 0.1),
+        ]);
+        assert!((s.global_factor(50.0) - 0.9215).abs() < 1e-12);
+        assert!(DamageSchedule::new(&[]).is_healthy());
+        // Two overlapping local zones multiply too: 0.7 · 0.9 = 0.63.
+        let mut b = scen(DamageKind::Local, 0.0, 0.0, 0.1);
+        b.x_start_m = 3.0;
+        b.x_end_m = 4.0;
+        let l = DamageSchedule::new(&[scen(DamageKind::Local, 0.0, 0.0, 0.3), b]);
+        let f = l.element_factors(1.0, &[2.9, 3.1, 3.5]);
+        assert!(
+            (f[0] - 0.7).abs() < 1e-12 && (f[1] - 0.63).abs() < 1e-12 && (f[2] - 0.9).abs() < 1e-12
+        );
+        assert!(!l.local_changes_between(1.0, 2.0));
     }
 }
