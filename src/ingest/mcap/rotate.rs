@@ -1,0 +1,205 @@
+//! Hourly MCAP files for the daemon's raw-data archive.
+//!
+//! The daemon records everything it ingests so that it can be re-processed later. One file per
+//! UTC hour of item time keeps files small enough to copy and to lose (a crash costs the last
+//! chunk of the current hour, the other hours are finished files). Files are named
+//! `<prefix>-YYYYMMDDTHH.mcap`, the prefix being the site name made file-safe; an existing file is
+//! never overwritten (a restart within the hour writes `<prefix>-YYYYMMDDTHH-1.mcap`, …).
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use crate::config::Site;
+use crate::ingest::IngestError;
+use crate::model::{NS_PER_S, SourceItem};
+
+use super::{McapRecorder, RecorderOptions, item_time_ns};
+
+const NS_PER_HOUR: i64 = 3600 * NS_PER_S;
+
+/// Civil date (year, month, day) of a day count since 1970-01-01 (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// File name of the hour holding `time_ns`: `<prefix>-YYYYMMDDTHH.mcap` (UTC).
+pub fn hour_file_name(prefix: &str, time_ns: i64) -> String {
+    let hour = time_ns.div_euclid(NS_PER_HOUR);
+    let (y, m, d) = civil_from_days(hour.div_euclid(24));
+    format!(
+        "{prefix}-{y:04}{m:02}{d:02}T{:02}.mcap",
+        hour.rem_euclid(24)
+    )
+}
+
+/// A file-safe prefix from a site name: lowercase letters, digits and `-`.
+fn slug(name: &str) -> String {
+    let mut out = String::new();
+    for ch in name.chars() {
+        if ch.is_alphanumeric() {
+            out.extend(ch.to_lowercase());
+        } else if !out.ends_with('-') && !out.is_empty() {
+            out.push('-');
+        }
+    }
+    let out = out.trim_end_matches('-').to_string();
+    if out.is_empty() {
+        "site".to_string()
+    } else {
+        out
+    }
+}
+
+/// Records items into one MCAP file per UTC hour of item time.
+pub struct RotatingRecorder {
+    dir: PathBuf,
+    prefix: String,
+    site_json: Vec<u8>,
+    options: RecorderOptions,
+    current: Option<(i64, PathBuf, McapRecorder<BufWriter<File>>)>,
+    finished: Vec<PathBuf>,
+}
+
+impl RotatingRecorder {
+    /// Record into `dir` (created if missing), files prefixed with the site's name.
+    pub fn new(dir: impl AsRef<Path>, site: &Site) -> Result<Self, IngestError> {
+        Self::with_options(dir, site, &slug(&site.name), RecorderOptions::default())
+    }
+
+    /// Record with an explicit file prefix and options.
+    pub fn with_options(
+        dir: impl AsRef<Path>,
+        site: &Site,
+        prefix: &str,
+        options: RecorderOptions,
+    ) -> Result<Self, IngestError> {
+        let dir = dir.as_ref().to_path_buf();
+        std::fs::create_dir_all(&dir).map_err(|source| IngestError::Io {
+            context: format!("cannot create the recording directory {}", dir.display()),
+            source,
+        })?;
+        let site_json = serde_json::to_vec(site).map_err(|e| IngestError::Encode {
+            what: "the site".into(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            dir,
+            prefix: prefix.to_string(),
+            site_json,
+            options,
+            current: None,
+            finished: Vec::new(),
+        })
+    }
+
+    /// The file being written, if any.
+    pub fn current_path(&self) -> Option<&Path> {
+        self.current.as_ref().map(|(_, p, _)| p.as_path())
+    }
+
+    /// Files finished so far (closed at an hour change).
+    pub fn finished_files(&self) -> &[PathBuf] {
+        &self.finished
+    }
+
+    fn free_path(&self, time_ns: i64) -> PathBuf {
+        let base = hour_file_name(&self.prefix, time_ns);
+        let mut path = self.dir.join(&base);
+        let stem = base.trim_end_matches(".mcap");
+        let mut k = 1;
+        while path.exists() {
+            path = self.dir.join(format!("{stem}-{k}.mcap"));
+            k += 1;
+        }
+        path
+    }
+
+    fn close_current(&mut self) -> Result<(), IngestError> {
+        if let Some((_, path, rec)) = self.current.take() {
+            rec.finish()?;
+            tracing::info!(file = %path.display(), "finished hourly recording");
+            self.finished.push(path);
+        }
+        Ok(())
+    }
+
+    /// Append an item, starting a new file when its hour differs from the current file's.
+    pub fn write(&mut self, item: &SourceItem) -> Result<(), IngestError> {
+        let t = item_time_ns(item);
+        let hour = t.div_euclid(NS_PER_HOUR);
+        if self.current.as_ref().is_some_and(|(h, _, _)| *h != hour) {
+            self.close_current()?;
+        }
+        if self.current.is_none() {
+            let path = self.free_path(t);
+            let file = File::create(&path).map_err(|source| IngestError::Io {
+                context: format!("cannot create {}", path.display()),
+                source,
+            })?;
+            let rec = McapRecorder::create_raw(
+                BufWriter::new(file),
+                self.site_json.clone(),
+                self.options.clone(),
+            )?;
+            tracing::info!(file = %path.display(), "started hourly recording");
+            self.current = Some((hour, path, rec));
+        }
+        let (_, _, rec) = self
+            .current
+            .as_mut()
+            .expect("a current file was just ensured");
+        rec.write(item)
+    }
+
+    /// Close the current chunk so that everything written so far is on disk.
+    pub fn flush(&mut self) -> Result<(), IngestError> {
+        match self.current.as_mut() {
+            Some((_, _, rec)) => rec.flush(),
+            None => Ok(()),
+        }
+    }
+
+    /// Finish the current file; returns every file written.
+    pub fn finish(mut self) -> Result<Vec<PathBuf>, IngestError> {
+        self.close_current()?;
+        Ok(std::mem::take(&mut self.finished))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hour_names_follow_the_utc_calendar() {
+        // 2026-12-13T20:08:43Z is 1_797_192_523 s after the epoch (date -u -d @1797192523).
+        assert_eq!(
+            hour_file_name("site", 1_797_192_523 * NS_PER_S),
+            "site-20261213T20.mcap"
+        );
+        assert_eq!(hour_file_name("s", 0), "s-19700101T00.mcap");
+        // 2024-02-29T23:59:59Z = 1_709_251_199 s (leap day).
+        assert_eq!(
+            hour_file_name("s", 1_709_251_199 * NS_PER_S),
+            "s-20240229T23.mcap"
+        );
+        // One ns before the epoch is the last hour of 1969.
+        assert_eq!(hour_file_name("s", -1), "s-19691231T23.mcap");
+    }
+
+    #[test]
+    fn slugs_are_file_safe() {
+        assert_eq!(slug("Šentvid culvert (6 m)"), "šentvid-culvert-6-m");
+        assert_eq!(slug("***"), "site");
+    }
+}
