@@ -11,6 +11,7 @@
 pub mod mcap;
 pub mod proto;
 pub mod schema;
+pub mod tcp;
 
 /// The ingest room's error: what went wrong while writing or reading a source, and where.
 #[derive(Debug, thiserror::Error)]
