@@ -10,6 +10,6 @@
 mod frame;
 
 pub use frame::{
-    Frame, FrameDecoder, FrameError, FrameKind, Gap, GapDetector, HEADER_LEN, MAGIC,
-    MAX_PAYLOAD, VERSION, decode_item, encode_frame, encode_item,
+    Frame, FrameDecoder, FrameError, FrameKind, Gap, GapDetector, HEADER_LEN, MAGIC, MAX_PAYLOAD,
+    VERSION, decode_item, encode_frame, encode_item,
 };
