@@ -12,8 +12,29 @@
 //! - [`damage`]: global and local stiffness-loss scenarios over time.
 
 pub mod beam;
+pub mod coupled;
 pub mod damage;
 pub mod environment;
 pub mod integrate;
 pub mod road;
+pub mod sensors;
+pub mod sim;
 pub mod traffic;
+pub mod vehicle;
+
+/// Errors of the `vbi` room.
+#[derive(Debug, thiserror::Error)]
+pub enum VbiError {
+    /// A vehicle that cannot be modelled (bad loads, spacings, or a degenerate body).
+    #[error("vehicle model: {0}")]
+    Vehicle(String),
+    /// A site or simulation setting the simulator cannot play.
+    #[error("simulation setup: {0}")]
+    Setup(String),
+    /// The bridge model could not be built.
+    #[error(transparent)]
+    Beam(#[from] beam::BeamError),
+    /// A road profile could not be generated or read.
+    #[error(transparent)]
+    Road(#[from] road::RoadError),
+}

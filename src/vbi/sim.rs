@@ -1,0 +1,832 @@
+//! The simulator's output stream: what a SiWIM-style logger would record, with ground truth.
+//!
+//! [`Simulator`] turns a traffic source (an iterator of [`VehicleTruth`] in arrival order) into
+//! [`SourceItem`]s in time order: each vehicle's `Truth` (temperature and stiffness filled in)
+//! before the block in which it starts its approach, `Temperature` readings every 60 s, and
+//! `Block`s of every site channel. It holds only the vehicles on the road and one modal state per
+//! lane, so memory is constant however long it runs. [`simulate_crossing`] is the fast path for
+//! studies and benchmarks: one vehicle's noiseless response arrays, no blocks.
+
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)] // index loops over parallel arrays; NaN-rejecting checks
+
+use std::collections::VecDeque;
+
+use crate::config::Site;
+use crate::model::{Block, ChannelSamples, NS_PER_S, SourceItem, TemperatureReading, VehicleTruth};
+use crate::vbi::VbiError;
+use crate::vbi::beam::Beam;
+use crate::vbi::coupled::{BridgeModes, ContactSnapshot, CoupledParameters, CoupledSystem};
+use crate::vbi::damage::DamageSchedule;
+use crate::vbi::environment::Environment;
+use crate::vbi::road::RoadProfile;
+use crate::vbi::sensors::{SensorModel, SensorNoise};
+use crate::vbi::vehicle::VehicleModel;
+
+/// Interval of the temperature readings, s.
+pub const TEMPERATURE_INTERVAL_S: i64 = 60;
+
+/// Global stiffness factor of the bridge at deck temperature `t_c` and damage factor `d`.
+pub fn stiffness_factor(site: &Site, temperature_c: f64, damage_factor: f64) -> f64 {
+    site.bridge.modulus_at(temperature_c) / site.bridge.youngs_modulus_pa * damage_factor
+}
+
+/// Everything a crossing needs that does not change from one vehicle to the next.
+#[derive(Debug, Clone)]
+pub struct CrossingSetup {
+    pub modes: BridgeModes,
+    /// One profile per lane (site lane order), lane coordinates, tyre-smoothed.
+    pub roads: Vec<RoadProfile>,
+    pub params: CoupledParameters,
+}
+
+impl CrossingSetup {
+    /// Healthy bridge, the given lane profiles, the site's integration settings.
+    pub fn new(site: &Site, roads: Vec<RoadProfile>) -> Result<Self, VbiError> {
+        let beam = Beam::new(&site.bridge, None)?;
+        let modes = BridgeModes::new(beam, site.bridge.damping_ratio, site.bridge.damping_modes)?;
+        Ok(CrossingSetup {
+            modes,
+            roads,
+            params: CoupledParameters::from_config(
+                &site.simulator.integration,
+                site.sample_rate_hz,
+            ),
+        })
+    }
+}
+
+/// One vehicle's noiseless response.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrossingResponse {
+    pub sample_rate_hz: u32,
+    /// Time of the first sample relative to the first axle reaching the bridge, s.
+    pub t0_s: f64,
+    /// Every site channel, site order, SI units, noiseless.
+    pub channels: Vec<Vec<f64>>,
+    /// Mid-span (x = L/2) beam-average response: bottom-fibre strain, deflection (m, up),
+    /// vertical acceleration (m/s²).
+    pub midspan_strain: Vec<f64>,
+    pub midspan_deflection_m: Vec<f64>,
+    pub midspan_acceleration_mps2: Vec<f64>,
+    /// Contact force of each axle at each sample, N (`[axle][sample]`).
+    pub axle_forces_n: Vec<Vec<f64>>,
+}
+
+/// Simulate one vehicle crossing an initially idle bridge: from its approach start (the road's
+/// approach length before the bridge) to `free_vibration_s` after its last axle leaves. Samples
+/// are recorded from `pre_s` before the first axle reaches the bridge.
+pub fn simulate_crossing(
+    site: &Site,
+    setup: &CrossingSetup,
+    truth: &VehicleTruth,
+    pre_s: f64,
+) -> Result<CrossingResponse, VbiError> {
+    let model = VehicleModel::from_truth(truth)?;
+    let lane = site
+        .lanes
+        .iter()
+        .position(|l| l.id == truth.lane)
+        .ok_or_else(|| VbiError::Setup(format!("vehicle {}: no lane {}", truth.id, truth.lane)))?;
+    let mut sys = CoupledSystem::new(
+        setup.modes.clone(),
+        &site.lanes,
+        setup.roads.clone(),
+        setup.params,
+    )?;
+    sys.set_stiffness_factor(truth.stiffness_factor);
+    let mut sensors = SensorModel::new(site, &setup.modes);
+    let fs = f64::from(site.sample_rate_hz);
+    let dt = 1.0 / fs;
+    let approach = site.simulator.road.approach_m;
+    let v = truth.speed_mps;
+    // Start the approach on a sample: t = 0 at approach start, arrival at n_arr samples.
+    let n_arr = (approach / v * fs).ceil() as usize;
+    let t_arr = n_arr as f64 * dt;
+    let wheelbase = truth.wheelbase_m();
+    sys.add_vehicle(truth.id, model, lane, v, -v * t_arr)?;
+    let t_end =
+        t_arr + (sys.length_m() + wheelbase) / v + site.simulator.integration.free_vibration_s;
+    let n_end = (t_end * fs).ceil() as usize;
+    let n_pre = ((pre_s * fs).round() as usize).min(n_arr);
+    let n_rec = n_end - (n_arr - n_pre) + 1;
+    let nm = setup.modes.n_modes();
+    let l2 = sys.length_m() / 2.0;
+    let c = site.bridge.neutral_axis_depth_m;
+    let rows = [
+        setup.modes.curvature_modal_row(l2),
+        setup.modes.displacement_modal_row(l2),
+    ];
+    let na = truth.axle_loads_n.len();
+    let nch = site.channels.len();
+    let mut out = CrossingResponse {
+        sample_rate_hz: site.sample_rate_hz,
+        t0_s: -(n_pre as f64) * dt,
+        channels: vec![Vec::with_capacity(n_rec); nch],
+        midspan_strain: Vec::with_capacity(n_rec),
+        midspan_deflection_m: Vec::with_capacity(n_rec),
+        midspan_acceleration_mps2: Vec::with_capacity(n_rec),
+        axle_forces_n: vec![Vec::with_capacity(n_rec); na],
+    };
+    let mut values = vec![0.0; nch];
+    let mut contacts: Vec<ContactSnapshot> = Vec::new();
+    let mut q = vec![0.0; nm];
+    let mut qdd = vec![0.0; nm];
+    for k in 0..=n_end {
+        if k + n_pre >= n_arr {
+            sys.contacts_now(&mut contacts);
+            sensors.evaluate(sys.lanes(), &contacts, &mut values);
+            for (ch, v) in out.channels.iter_mut().zip(&values) {
+                ch.push(*v);
+            }
+            sys.total_q(&mut q);
+            qdd.iter_mut().for_each(|x| *x = 0.0);
+            for l in sys.lanes().iter().filter(|l| l.active) {
+                for (o, a) in qdd.iter_mut().zip(&l.qdd) {
+                    *o += a;
+                }
+            }
+            let dot = |r: &[f64], s: &[f64]| r.iter().zip(s).map(|(a, b)| a * b).sum::<f64>();
+            out.midspan_strain.push(c * dot(&rows[0], &q));
+            out.midspan_deflection_m.push(dot(&rows[1], &q));
+            out.midspan_acceleration_mps2.push(dot(&rows[1], &qdd));
+            for (a, f) in out.axle_forces_n.iter_mut().zip(&contacts) {
+                a.push(f.force_n);
+            }
+        }
+        if k < n_end {
+            sys.advance_sample();
+        }
+    }
+    Ok(out)
+}
+
+/// A vehicle pulled from the traffic, waiting for its approach to start.
+#[derive(Debug, Clone)]
+struct Pending {
+    truth: VehicleTruth,
+    model: VehicleModel,
+    lane: usize,
+    /// Approach start, s since the simulation start.
+    admit_s: f64,
+    /// Arrival at the bridge, s since the simulation start.
+    arrival_s: f64,
+}
+
+/// The simulator as a stream of [`SourceItem`]s.
+pub struct Simulator<I: Iterator<Item = VehicleTruth>> {
+    site: Site,
+    traffic: std::iter::Peekable<I>,
+    damage: DamageSchedule,
+    env: Environment,
+    system: CoupledSystem,
+    sensors: SensorModel,
+    noise: SensorNoise,
+    start_ns: i64,
+    /// Index of the next sample to produce.
+    next_sample: u64,
+    seq: u64,
+    queue: VecDeque<SourceItem>,
+    next_temp_ns: i64,
+    last_temp: Option<TemperatureReading>,
+    pending: Vec<Pending>,
+    /// Stiffness factors to apply when a vehicle reaches the bridge: (time s, factor).
+    stiffness_changes: VecDeque<(f64, f64)>,
+    element_factors: Vec<f64>,
+    end_ns: Option<i64>,
+    contacts: Vec<ContactSnapshot>,
+    values: Vec<f64>,
+}
+
+impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
+    /// A simulator on the site's configured road (`road.profile`: one profile per lane,
+    /// generated once from `seed` by [`crate::vbi::road::lane_profiles`]; a CSV road needs
+    /// [`Simulator::with_roads`] with profiles from `lane_profiles_with_csv`).
+    pub fn new(
+        site: &Site,
+        seed: u64,
+        traffic: I,
+        damage: DamageSchedule,
+    ) -> Result<Self, VbiError> {
+        let roads = crate::vbi::road::lane_profiles(site, seed)?;
+        Self::with_roads(site, seed, traffic, damage, roads)
+    }
+
+    /// A simulator with the given lane road profiles (lane coordinates, tyre-smoothed; one per
+    /// site lane, generated once for the whole run).
+    pub fn with_roads(
+        site: &Site,
+        seed: u64,
+        traffic: I,
+        damage: DamageSchedule,
+        roads: Vec<RoadProfile>,
+    ) -> Result<Self, VbiError> {
+        let setup = CrossingSetup::new(site, roads)?;
+        let element_factors = vec![1.0; setup.modes.beam.element_count()];
+        let system =
+            CoupledSystem::new(setup.modes.clone(), &site.lanes, setup.roads, setup.params)?;
+        let start_ns = site.simulator.environment.start_unix_s * NS_PER_S;
+        Ok(Simulator {
+            sensors: SensorModel::new(site, &setup.modes),
+            noise: SensorNoise::new(site, seed),
+            env: Environment::new(&site.simulator.environment, seed),
+            site: site.clone(),
+            traffic: traffic.peekable(),
+            damage,
+            system,
+            start_ns,
+            next_sample: 0,
+            seq: 0,
+            queue: VecDeque::new(),
+            next_temp_ns: start_ns,
+            last_temp: None,
+            pending: Vec::new(),
+            stiffness_changes: VecDeque::new(),
+            element_factors,
+            end_ns: None,
+            contacts: Vec::new(),
+            values: vec![0.0; site.channels.len()],
+        })
+    }
+
+    /// Stop after the block that reaches `end_ns` (ns since epoch). Without it the stream is
+    /// endless (traffic that runs out leaves an idle bridge with noise).
+    pub fn until_ns(mut self, end_ns: i64) -> Self {
+        self.end_ns = Some(end_ns);
+        self
+    }
+
+    fn sample_time_s(&self, k: u64) -> f64 {
+        k as f64 / f64::from(self.site.sample_rate_hz)
+    }
+
+    /// Pull every vehicle whose approach starts before `t_end_s`, fill in its truth, queue it.
+    fn pull_traffic(&mut self, t_end_s: f64) {
+        let approach = self.site.simulator.road.approach_m;
+        let start_ns = self.start_ns;
+        while let Some(t) = self.traffic.peek() {
+            let arrival_s = (t.arrival_ns - start_ns) as f64 / NS_PER_S as f64;
+            let admit_s = arrival_s - approach / t.speed_mps.max(1e-3);
+            if admit_s >= t_end_s {
+                break;
+            }
+            let mut t = self.traffic.next().expect("peeked");
+            let Some(lane) = self.site.lanes.iter().position(|l| l.id == t.lane) else {
+                tracing::warn!(
+                    vehicle = t.id,
+                    lane = t.lane,
+                    "vehicle in an unknown lane skipped"
+                );
+                continue;
+            };
+            let model = match VehicleModel::from_truth(&t) {
+                Ok(m) => m,
+                Err(e) => {
+                    tracing::warn!(vehicle = t.id, error = %e, "vehicle cannot be modelled; skipped");
+                    continue;
+                }
+            };
+            t.temperature_c = self.env.temperature_c(t.arrival_ns);
+            t.stiffness_factor = stiffness_factor(
+                &self.site,
+                t.temperature_c,
+                self.damage.global_factor(arrival_s),
+            );
+            self.stiffness_changes
+                .push_back((arrival_s, t.stiffness_factor));
+            self.queue.push_back(SourceItem::Truth(t.clone()));
+            self.pending.push(Pending {
+                truth: t,
+                model,
+                lane,
+                admit_s,
+                arrival_s,
+            });
+        }
+    }
+
+    /// Rebuild the bridge for local damage when the element factors changed (idle bridge only).
+    fn update_local_damage(&mut self, t_s: f64) -> Result<(), VbiError> {
+        if !self.system.bridge_idle() {
+            return Ok(());
+        }
+        let centres = self.system.modes().beam.element_centres_m();
+        let f = self.damage.element_factors(t_s, &centres);
+        let changed = f
+            .iter()
+            .zip(&self.element_factors)
+            .any(|(a, b)| (a - b).abs() > 1e-4);
+        if changed {
+            let beam = Beam::new(&self.site.bridge, Some(&f))?;
+            let modes = BridgeModes::new(
+                beam,
+                self.site.bridge.damping_ratio,
+                self.site.bridge.damping_modes,
+            )?;
+            self.sensors
+                .rebuild_rows(&modes, self.site.bridge.neutral_axis_depth_m);
+            self.system.replace_modes(modes)?;
+            self.element_factors = f;
+        }
+        Ok(())
+    }
+
+    fn make_block(&mut self) -> Result<Block, VbiError> {
+        let n = self.site.block_samples;
+        let fs = self.site.sample_rate_hz;
+        let k0 = self.next_sample;
+        let block_start_ns =
+            self.start_ns + (k0 as i128 * NS_PER_S as i128 / i128::from(fs)) as i64;
+        let t0 = self.sample_time_s(k0);
+        let t1 = self.sample_time_s(k0 + n as u64);
+        // Temperature readings up to the block start.
+        while self.next_temp_ns <= block_start_ns {
+            let r = TemperatureReading {
+                time_ns: self.next_temp_ns,
+                sensor: self.site.temperature.id,
+                celsius: self.env.temperature_c(self.next_temp_ns),
+            };
+            self.queue.push_back(SourceItem::Temperature(r));
+            self.last_temp = Some(r);
+            self.next_temp_ns += TEMPERATURE_INTERVAL_S * NS_PER_S;
+        }
+        self.update_local_damage(t0)?;
+        self.pull_traffic(t1);
+        let mut samples: Vec<Vec<f32>> = vec![Vec::with_capacity(n); self.site.channels.len()];
+        for k in k0..k0 + n as u64 {
+            let t = self.sample_time_s(k);
+            // Admit vehicles whose approach has started.
+            let mut i = 0;
+            while i < self.pending.len() {
+                if self.pending[i].admit_s <= t {
+                    let p = self.pending.swap_remove(i);
+                    let x_front = p.truth.speed_mps * (t - p.arrival_s);
+                    self.system.add_vehicle(
+                        p.truth.id,
+                        p.model,
+                        p.lane,
+                        p.truth.speed_mps,
+                        x_front,
+                    )?;
+                } else {
+                    i += 1;
+                }
+            }
+            while self
+                .stiffness_changes
+                .front()
+                .is_some_and(|(ta, _)| *ta <= t)
+            {
+                let (_, s) = self.stiffness_changes.pop_front().expect("front");
+                self.system.set_stiffness_factor(s);
+            }
+            if self.system.bridge_idle()
+                && self.system.vehicles.iter().all(|v| v.x_front_m(t) < 0.0)
+            {
+                self.values.iter_mut().for_each(|v| *v = 0.0);
+            } else {
+                self.system.contacts_now(&mut self.contacts);
+                self.sensors
+                    .evaluate(self.system.lanes(), &self.contacts, &mut self.values);
+            }
+            for (s, v) in samples.iter_mut().zip(&self.values) {
+                s.push(*v as f32);
+            }
+            self.system.advance_sample();
+        }
+        self.system.remove_departed(1.0);
+        self.noise.apply(&mut samples, 1.0 / f64::from(fs));
+        self.next_sample += n as u64;
+        let (temperature_c, temperature_age_s) = match self.last_temp {
+            Some(r) => {
+                let age = (block_start_ns - r.time_ns) as f64 / NS_PER_S as f64;
+                if age <= self.site.temperature.max_age_s {
+                    (Some(r.celsius), Some(age))
+                } else {
+                    (None, None)
+                }
+            }
+            None => (None, None),
+        };
+        let block = Block {
+            seq: self.seq,
+            start_ns: block_start_ns,
+            sample_rate_hz: fs,
+            channels: self
+                .site
+                .channels
+                .iter()
+                .zip(samples)
+                .map(|(c, s)| ChannelSamples::all_valid(c.id, s))
+                .collect(),
+            temperature_c,
+            temperature_age_s,
+        };
+        self.seq += 1;
+        Ok(block)
+    }
+}
+
+impl<I: Iterator<Item = VehicleTruth>> Iterator for Simulator<I> {
+    type Item = SourceItem;
+
+    fn next(&mut self) -> Option<SourceItem> {
+        loop {
+            if let Some(item) = self.queue.pop_front() {
+                return Some(item);
+            }
+            if let Some(end) = self.end_ns {
+                let k = self.next_sample;
+                let t_ns = self.start_ns
+                    + (k as i128 * NS_PER_S as i128 / i128::from(self.site.sample_rate_hz)) as i64;
+                if t_ns >= end {
+                    return None;
+                }
+            }
+            match self.make_block() {
+                Ok(b) => self.queue.push_back(SourceItem::Block(b)),
+                Err(e) => {
+                    tracing::error!(error = %e, "simulator stopped");
+                    return None;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::simulator::Scheme;
+    use crate::model::{G, VehicleKind};
+
+    /// A class-A-like road: ISO 8608 synthesis (G_d(n0) = 16e-6 m³, w = 2, 0.05–5 cycle/m),
+    /// fixed phases from a seeded RNG; elevation in lane coordinates from −110 m to +40 m.
+    fn rough_road(seed: u64) -> RoadProfile {
+        use rand::RngExt;
+        use rand::SeedableRng;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let dn = 0.01;
+        let comps: Vec<(f64, f64, f64)> = (5..500)
+            .map(|k| {
+                let n = k as f64 * dn;
+                let a = (2.0 * 16e-6 * (n / 0.1f64).powi(-2) * dn).sqrt();
+                (n, a, rng.random_range(0.0..std::f64::consts::TAU))
+            })
+            .collect();
+        let (x0, dx) = (-110.0, 0.02);
+        let raw: Vec<f64> = (0..7500)
+            .map(|i| {
+                let x = x0 + i as f64 * dx;
+                comps
+                    .iter()
+                    .map(|(n, a, p)| a * (std::f64::consts::TAU * n * x + p).cos())
+                    .sum()
+            })
+            .collect();
+        // Tyre patch 0.24 m: moving average over 12 samples.
+        let m = 12;
+        let sm = (0..raw.len())
+            .map(|i| {
+                raw[i.saturating_sub(m / 2)..(i + m / 2).min(raw.len())]
+                    .iter()
+                    .sum::<f64>()
+                    / m as f64
+            })
+            .collect();
+        RoadProfile {
+            x0_m: x0,
+            dx_m: dx,
+            elevation_m: sm,
+        }
+    }
+
+    fn truth(
+        kind: VehicleKind,
+        loads_kn: &[f64],
+        spacings: &[f64],
+        v: f64,
+        lane: u8,
+    ) -> VehicleTruth {
+        let axle_loads_n: Vec<f64> = loads_kn.iter().map(|w| w * 1e3).collect();
+        VehicleTruth {
+            id: 1,
+            arrival_ns: 0,
+            lane,
+            speed_mps: v,
+            kind,
+            class: kind.class_code().into(),
+            gvw_n: axle_loads_n.iter().sum(),
+            axle_loads_n,
+            spacings_m: spacings.to_vec(),
+            temperature_c: 20.0,
+            stiffness_factor: 1.0,
+        }
+    }
+
+    fn artic() -> VehicleTruth {
+        truth(
+            VehicleKind::Artic5,
+            &[62.0, 105.0, 75.0, 75.0, 75.0],
+            &[3.6, 6.0, 1.31, 1.31],
+            24.0,
+            1,
+        )
+    }
+
+    fn setup(site: &Site, rough: bool) -> CrossingSetup {
+        let road = |s| {
+            if rough {
+                rough_road(s)
+            } else {
+                RoadProfile::smooth(-120.0, 200.0)
+            }
+        };
+        CrossingSetup::new(site, vec![road(3), road(4)]).unwrap()
+    }
+
+    fn peak(x: &[f64]) -> f64 {
+        x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
+    /// Convergence of the 512 Hz output in the internal step: the artic on the rough road at
+    /// substeps 1, 2, 4, 8 against 16. Errors of mid-span strain and acceleration shrink
+    /// monotonically (2nd-order schemes: about ×4 per halving once resolved) and the default
+    /// (4) is within 1 % of peak strain and 5 % of peak acceleration.
+    #[test]
+    fn output_converges_with_substeps() {
+        let mut site = Site::default_site();
+        for scheme in [Scheme::WilsonTheta, Scheme::NewmarkAverage] {
+            site.simulator.integration.scheme = scheme;
+            let mut runs = Vec::new();
+            for sub in [1u32, 2, 4, 8, 16] {
+                let mut s = setup(&site, true);
+                s.params.substeps = sub;
+                s.params.idle_substeps = sub;
+                runs.push(simulate_crossing(&site, &s, &artic(), 0.1).unwrap());
+            }
+            let fine = runs.last().unwrap();
+            let (ps, pa) = (
+                peak(&fine.midspan_strain),
+                peak(&fine.midspan_acceleration_mps2),
+            );
+            let err = |r: &CrossingResponse| {
+                let es = r
+                    .midspan_strain
+                    .iter()
+                    .zip(&fine.midspan_strain)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                let ea = r
+                    .midspan_acceleration_mps2
+                    .iter()
+                    .zip(&fine.midspan_acceleration_mps2)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                (es / ps, ea / pa)
+            };
+            let e: Vec<(f64, f64)> = runs[..4].iter().map(err).collect();
+            for w in e.windows(2) {
+                assert!(
+                    w[1].0 < w[0].0 && w[1].1 < w[0].1,
+                    "{scheme:?}: not converging {e:?}"
+                );
+            }
+            assert!(
+                e[2].0 < 0.01 && e[2].1 < 0.05,
+                "{scheme:?}: default substeps 4: {e:?}"
+            );
+            assert!(
+                e[2].0 / e[3].0 > 2.5 && e[2].1 / e[3].1 > 2.5,
+                "{scheme:?}: order below ~2: {e:?}"
+            );
+        }
+    }
+
+    /// Quasi-static limit: a 10 t quarter-car at 1 m/s on a smooth road; the mid-span strain
+    /// follows the static influence line ε = c·M(x)/(EI), M = W·x/2 for x ≤ L/2 (and symmetric),
+    /// within 1 % of the peak (dynamic amplification at speed parameter v/(2f₁L) = 0.0025).
+    #[test]
+    fn slow_crossing_is_quasi_static() {
+        let mut site = Site::default_site();
+        site.simulator.road.approach_m = 0.5;
+        let w = 10.0 * G;
+        let t = truth(VehicleKind::QuarterCar, &[w], &[], 1.0, 1);
+        let r = simulate_crossing(&site, &setup(&site, false), &t, 0.0).unwrap();
+        let b = &site.bridge;
+        let (l, c, ei) = (
+            6.0,
+            b.neutral_axis_depth_m,
+            b.youngs_modulus_pa * b.second_moment_m4,
+        );
+        let peak_ref = w * 1e3 * l / 4.0 * c / ei;
+        // The FE static solution of the same beam (Beam::static_displacement, curvature row).
+        let beam = Beam::new(b, None).unwrap();
+        let kappa = beam.curvature_row(3.0);
+        let (mut worst_cf, mut worst_fe) = (0.0f64, 0.0f64);
+        for (k, e) in r.midspan_strain.iter().enumerate() {
+            let x = r.t0_s + k as f64 / 512.0; // v = 1 m/s: x = t
+            if !(0.0..=l).contains(&x) {
+                continue;
+            }
+            // The closed form, except within one element (0.2 m) of the sensor, where the
+            // cubic element's linear curvature cannot follow the moment's kink under the load
+            // (error up to P·l_e/8·c/EI = 1.7 % of the peak).
+            if (x - 3.0).abs() > 0.2 {
+                let m = w * 1e3 * x.min(l - x) / 2.0;
+                worst_cf = worst_cf.max((e - m * c / ei).abs());
+            }
+            let u = beam.static_displacement(1.0, w * 1e3, x);
+            worst_fe = worst_fe.max((e - c * kappa.dot(u.as_slice())).abs());
+        }
+        assert!(
+            worst_cf < 0.01 * peak_ref,
+            "closed form: worst {worst_cf} vs peak {peak_ref}"
+        );
+        assert!(
+            worst_fe < 0.01 * peak_ref,
+            "FE static: worst {worst_fe} vs peak {peak_ref}"
+        );
+    }
+
+    /// seed-000 Fig. 3: the first-peak mid-span acceleration of a quarter-car (Table 2) at
+    /// 80 km/h on one fixed class-A profile grows linearly with its mass, 5–30 t: R² > 0.99.
+    #[test]
+    fn first_peak_acceleration_scales_with_mass() {
+        let site = Site::default_site();
+        let s = setup(&site, true);
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        for m_t in [5.0, 10.0, 15.0, 20.0, 25.0, 30.0] {
+            let t = truth(VehicleKind::QuarterCar, &[m_t * G], &[], 22.22, 1);
+            let r = simulate_crossing(&site, &s, &t, 0.0).unwrap();
+            let a = &r.midspan_acceleration_mps2;
+            // First positive local maximum above 20 % of the largest value.
+            let amax = a.iter().cloned().fold(0.0, f64::max);
+            let first = (1..a.len() - 1)
+                .find(|&k| a[k] > 0.2 * amax && a[k] >= a[k - 1] && a[k] >= a[k + 1])
+                .unwrap();
+            xs.push(m_t);
+            ys.push(a[first]);
+        }
+        let n = xs.len() as f64;
+        let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+        let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+        let sxx: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
+        let syy: f64 = ys.iter().map(|y| (y - my).powi(2)).sum();
+        let r2 = sxy * sxy / (sxx * syy);
+        assert!(r2 > 0.99 && sxy > 0.0, "R² = {r2}, peaks {ys:?}");
+    }
+
+    /// seed-000 Fig. 4: two 5 t quarter-cars 4 m apart at 80 km/h on class A respond (nearly)
+    /// as the sum of each alone. Not exact: each axle's contact force also depends on the
+    /// bridge motion the other one causes (and the rear car's approach history differs by 4 m).
+    /// Tolerance: 5 % of the peak mid-span acceleration, 1 % of the peak strain.
+    #[test]
+    fn two_quarter_cars_superpose() {
+        let site = Site::default_site();
+        let s = setup(&site, true);
+        let v = 2048.0 / 92.0; // 4 m = exactly 92 samples at 512 Hz
+        let w = 5.0 * G;
+        let both = simulate_crossing(
+            &site,
+            &s,
+            &truth(VehicleKind::TwoQuarterCars, &[w, w], &[4.0], v, 1),
+            0.0,
+        )
+        .unwrap();
+        let front = simulate_crossing(
+            &site,
+            &s,
+            &truth(VehicleKind::QuarterCar, &[w], &[], v, 1),
+            0.0,
+        )
+        .unwrap();
+        let mut rear_t = truth(VehicleKind::QuarterCar, &[w], &[], v, 1);
+        rear_t.id = 2;
+        // The rear car alone: same road, 4 m behind: its record starts 92 samples later.
+        let rear = simulate_crossing(&site, &s, &rear_t, 0.0).unwrap();
+        let n = both.midspan_acceleration_mps2.len();
+        let (mut ea, mut es) = (0.0f64, 0.0f64);
+        for k in 0..n {
+            let f = |x: &Vec<f64>, k: usize| x.get(k).copied().unwrap_or(0.0);
+            let sa = f(&front.midspan_acceleration_mps2, k)
+                + if k >= 92 {
+                    f(&rear.midspan_acceleration_mps2, k - 92)
+                } else {
+                    0.0
+                };
+            let ss = f(&front.midspan_strain, k)
+                + if k >= 92 {
+                    f(&rear.midspan_strain, k - 92)
+                } else {
+                    0.0
+                };
+            ea = ea.max((both.midspan_acceleration_mps2[k] - sa).abs());
+            es = es.max((both.midspan_strain[k] - ss).abs());
+        }
+        let (pa, ps) = (
+            peak(&both.midspan_acceleration_mps2),
+            peak(&both.midspan_strain),
+        );
+        assert!(
+            ea < 0.05 * pa && es < 0.01 * ps,
+            "accel {ea} of {pa}, strain {es} of {ps}"
+        );
+    }
+
+    /// FAD channels: one sharp peak per axle (2-axle light truck and the 5-axle artic with its
+    /// 1.31 m tridem), each well above the strain noise.
+    #[test]
+    fn fad_peaks_count_axles() {
+        let site = Site::default_site();
+        let s = setup(&site, true);
+        let noise = site.simulator.sensors.strain_noise_std;
+        for t in [
+            truth(VehicleKind::Rigid2, &[25.0, 40.0], &[3.5], 24.0, 1),
+            artic(),
+        ] {
+            let r = simulate_crossing(&site, &s, &t, 0.1).unwrap();
+            for ch in [7u16, 8] {
+                let x = &r.channels[site.channel_index(ch).unwrap()];
+                let mx = peak(x);
+                // A peak: the largest sample within ±0.55 m of travel, standing out of that
+                // window's minimum by a quarter of the record's peak (a simple axle detector).
+                let w = (0.55 / t.speed_mps * 512.0) as usize;
+                let peaks = (w..x.len() - w)
+                    .filter(|&k| {
+                        let win = &x[k - w..=k + w];
+                        let lo = win.iter().cloned().fold(f64::INFINITY, f64::min);
+                        win.iter().all(|&v| v <= x[k]) && x[k] - lo > 0.25 * mx
+                    })
+                    .count();
+                assert_eq!(peaks, t.axle_loads_n.len(), "channel {ch}, {:?}", t.kind);
+                assert!(mx > 20.0 * noise, "{mx}");
+            }
+            // Lane 2's FAD sees no local peaks from a lane-1 vehicle: far smaller signal.
+            let x15 = &r.channels[site.channel_index(15).unwrap()];
+            assert!(peak(x15) < 0.5 * peak(&r.channels[site.channel_index(7).unwrap()]));
+        }
+    }
+
+    fn run(seed: u64, n_items: usize) -> Vec<SourceItem> {
+        let mut site = Site::default_site();
+        site.simulator.road.approach_m = 20.0;
+        let start = site.simulator.environment.start_unix_s * NS_PER_S;
+        let mut v1 = artic();
+        v1.arrival_ns = start + 2 * NS_PER_S;
+        let mut v2 = truth(VehicleKind::Rigid2, &[40.0, 70.0], &[4.2], 22.0, 2);
+        v2.id = 2;
+        v2.arrival_ns = start + 2 * NS_PER_S + 300_000_000;
+        let roads = vec![rough_road(1), rough_road(2)];
+        Simulator::with_roads(
+            &site,
+            seed,
+            vec![v1, v2].into_iter(),
+            DamageSchedule::default(),
+            roads,
+        )
+        .unwrap()
+        .take(n_items)
+        .collect()
+    }
+
+    /// The stream: time order, truths before their blocks, temperatures, every channel, and the
+    /// same seed gives the same output (a different seed different noise).
+    #[test]
+    fn stream_is_ordered_and_deterministic() {
+        let a = run(7, 12);
+        assert_eq!(a, run(7, 12));
+        assert_ne!(a, run(8, 12));
+        let site = Site::default_site();
+        let mut last_block_start = i64::MIN;
+        let mut truths = 0;
+        let mut max_w1 = 0.0f32;
+        for item in &a {
+            match item {
+                SourceItem::Block(b) => {
+                    assert!(b.start_ns > last_block_start);
+                    last_block_start = b.start_ns;
+                    assert_eq!(b.channels.len(), 16);
+                    assert!(
+                        b.channels
+                            .iter()
+                            .all(|c| c.samples.len() == site.block_samples)
+                    );
+                    assert!(b.temperature_c.is_some());
+                    max_w1 = max_w1.max(b.channels[0].samples.iter().cloned().fold(0.0, f32::max));
+                }
+                SourceItem::Truth(t) => {
+                    truths += 1;
+                    assert!(
+                        t.arrival_ns > last_block_start,
+                        "truth after its arrival block"
+                    );
+                    assert!(t.stiffness_factor > 0.9 && t.stiffness_factor < 1.1);
+                }
+                SourceItem::Temperature(r) => assert_eq!(r.sensor, site.temperature.id),
+            }
+        }
+        assert_eq!(truths, 2);
+        // The artic's ~60 µε mid-span strain shows on W1 (noise is 0.2 µε).
+        assert!(max_w1 > 5e-6, "{max_w1}");
+    }
+}
