@@ -602,6 +602,30 @@ mod tests {
         }
     }
 
+    /// The approach at one step per output sample (`idle_substeps` = 1, the default) changes the
+    /// crossing by far less than the convergence tolerance: compared with the approach at the
+    /// fine step, within 0.2 % of peak strain and 1 % of peak acceleration (the vehicle modes
+    /// are < 15 Hz, Δt/T ≤ 0.03 at 512 Hz).
+    #[test]
+    fn coarse_approach_does_not_matter() {
+        let site = Site::default_site();
+        let coarse = setup(&site, true);
+        let mut fine = coarse.clone();
+        fine.params.idle_substeps = fine.params.substeps;
+        let a = simulate_crossing(&site, &coarse, &artic(), 0.1).unwrap();
+        let b = simulate_crossing(&site, &fine, &artic(), 0.1).unwrap();
+        let d = |x: &[f64], y: &[f64]| {
+            x.iter()
+                .zip(y)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max)
+        };
+        let es = d(&a.midspan_strain, &b.midspan_strain) / peak(&b.midspan_strain);
+        let ea = d(&a.midspan_acceleration_mps2, &b.midspan_acceleration_mps2)
+            / peak(&b.midspan_acceleration_mps2);
+        assert!(es < 0.002 && ea < 0.01, "strain {es}, acceleration {ea}");
+    }
+
     /// Quasi-static limit: a 10 t quarter-car at 1 m/s on a smooth road; the mid-span strain
     /// follows the static influence line ε = c·M(x)/(EI), M = W·x/2 for x ≤ L/2 (and symmetric),
     /// within 1 % of the peak (dynamic amplification at speed parameter v/(2f₁L) = 0.0025).
