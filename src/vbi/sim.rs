@@ -791,6 +791,32 @@ mod tests {
         }
     }
 
+    /// Every vehicle the traffic generator makes (Šentvid mix: 11, 12, 22, 113; loaded and
+    /// empty) can be modelled, with positive frequencies on rigid ground; and the stream built
+    /// on the generator and the configured road runs.
+    #[test]
+    fn generated_traffic_is_playable() {
+        let site = Site::default_site();
+        let traffic = crate::vbi::traffic::TrafficGenerator::new(&site, 11).unwrap();
+        for t in traffic.take(400) {
+            let m = VehicleModel::from_truth(&t).unwrap_or_else(|e| panic!("{t:?}: {e}"));
+            let f = m.natural_frequencies_hz().unwrap();
+            assert!(f[0] > 0.3 && f[f.len() - 1] < 40.0, "{:?}: {f:?}", t.kind);
+        }
+        let traffic = crate::vbi::traffic::TrafficGenerator::new(&site, 11).unwrap();
+        let items: Vec<SourceItem> = Simulator::new(&site, 11, traffic, DamageSchedule::default())
+            .unwrap()
+            .take(20)
+            .collect();
+        assert!(
+            items
+                .iter()
+                .filter(|i| matches!(i, SourceItem::Block(_)))
+                .count()
+                >= 10
+        );
+    }
+
     fn run(seed: u64, n_items: usize) -> Vec<SourceItem> {
         let mut site = Site::default_site();
         site.simulator.road.approach_m = 20.0;
