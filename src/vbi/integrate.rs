@@ -547,7 +547,7 @@ mod tests {
     #[test]
     fn period_elongation_matches_theory() {
         // Newmark average acceleration: ω̄Δt = 2·atan(ωΔt/2) exactly (trapezoidal rule), so
-        // T̄/T − 1 = (πΔt/T)/atan(πΔt/T) − 1 = 0.822 % at Δt/T = 0.05 (Bathe Fig. 9.3: ≈ 0.8 %).
+        // T̄/T − 1 = (πΔt/T)/atan(πΔt/T) − 1 = 0.817 % at Δt/T = 0.05.
         let nm_theory = |r: f64| (PI * r) / (PI * r).atan() - 1.0;
         assert!(
             (nm_theory(0.05) - 0.00817).abs() < 1e-5,
@@ -570,13 +570,13 @@ mod tests {
                 "Wilson Δt/T={r}: {pe_w} vs {pe_w_ref}"
             );
             assert!(rho < 1.0, "Wilson θ=1.4 damps: |λ| = {rho}");
-            // Trend (Bathe Fig. 9.3): elongation grows with Δt/T; Wilson-θ elongates more.
+            // Trend (the shape of Bathe Fig. 9.3): elongation grows with Δt/T; Wilson-θ elongates more.
             assert!(pe_nm > last.0 && pe_w > last.1 && pe_w > pe_nm);
             last = (pe_nm, pe_w);
         }
         // Wilson θ = 1.4 at Δt/T = 0.05 from the hand-derived amplification matrix.
         let (pe05, _) = wilson_spectral(1.4, 0.05);
-        // Hand-derived: 1.71 % for θ = 1.4 (Bathe Fig. 9.3 reads ≈ 1.7 %), 1.80 % for θ = 1.420815.
+        // Hand-derived: 1.71 % for θ = 1.4, 1.80 % for θ = 1.420815.
         assert!((pe05 - 0.0171).abs() < 1e-4, "Wilson PE at 0.05 = {pe05}");
         let pe05m = measured_period(wilson, 0.05, 40) - 1.0;
         assert!(
