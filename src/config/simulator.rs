@@ -578,3 +578,84 @@ impl DamageScenario {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Site;
+
+    type Edit = Box<dyn FnOnce(&mut SimulatorConfig)>;
+
+    fn problems(edit: impl FnOnce(&mut SimulatorConfig)) -> Vec<String> {
+        let site = Site::default_site();
+        let mut sim = site.simulator.clone();
+        edit(&mut sim);
+        sim.validate(&site.channels)
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        assert!(problems(|_| {}).is_empty(), "{:?}", problems(|_| {}));
+    }
+
+    #[test]
+    fn road_traffic_environment_damage_problems_name_their_field() {
+        let cases: Vec<(Edit, &str)> = vec![
+            (
+                Box::new(|s| {
+                    s.road.profile = RoadProfileConfig::Iso8608 {
+                        class: "J".into(),
+                        seed: 1,
+                    }
+                }),
+                "road.profile.class",
+            ),
+            (Box::new(|s| s.road.band_cpm = [0.01, 80.0]), "Nyquist"),
+            (Box::new(|s| s.road.margin_m = f64::NAN), "road.margin_m"),
+            (
+                Box::new(|s| s.traffic.lane_shares = vec![1.0]),
+                "one share per lane (2)",
+            ),
+            (
+                Box::new(|s| s.traffic.hourly_profile.pop().map(|_| ()).unwrap_or(())),
+                "24 values",
+            ),
+            (
+                Box::new(|s| s.traffic.class_mix[0].class = "9".into()),
+                "class_mix[0].class",
+            ),
+            (
+                Box::new(|s| s.traffic.speed_mean_mps = 40.0),
+                "inside speed_range_mps",
+            ),
+            (
+                Box::new(|s| s.traffic.only_class = Some("5".into())),
+                "only_class",
+            ),
+            (
+                Box::new(|s| s.environment.weather_correlation_days = 0.0),
+                "weather_correlation_days",
+            ),
+            (
+                Box::new(|s| {
+                    s.damage.push(DamageScenario {
+                        kind: DamageKind::Local,
+                        start_s: 0.0,
+                        ramp_s: -1.0,
+                        loss: 0.1,
+                        x_start_m: 3.0,
+                        x_end_m: 2.0,
+                    })
+                }),
+                "damage[0]",
+            ),
+        ];
+        for (edit, needle) in cases {
+            let p = problems(edit);
+            assert!(
+                p.iter().any(|m| m.contains(needle)),
+                "expected '{needle}' in {p:?}"
+            );
+        }
+    }
+}
