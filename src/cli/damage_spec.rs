@@ -8,14 +8,19 @@ use crate::config::simulator::{DamageKind, DamageScenario};
 
 /// Parse one damage spec.
 pub fn parse(spec: &str) -> Result<DamageScenario, String> {
-    let err = |m: &str| format!("bad --damage '{spec}': {m} (e.g. global:3%@1h, local:30%@0s:2.8-3.2)");
-    let (kind, rest) = spec.split_once(':').ok_or_else(|| err("missing ':' after the kind"))?;
+    let err =
+        |m: &str| format!("bad --damage '{spec}': {m} (e.g. global:3%@1h, local:30%@0s:2.8-3.2)");
+    let (kind, rest) = spec
+        .split_once(':')
+        .ok_or_else(|| err("missing ':' after the kind"))?;
     let kind = match kind {
         "global" => DamageKind::Global,
         "local" => DamageKind::Local,
         _ => return Err(err("kind must be global or local")),
     };
-    let (loss, rest) = rest.split_once('@').ok_or_else(|| err("missing '@START'"))?;
+    let (loss, rest) = rest
+        .split_once('@')
+        .ok_or_else(|| err("missing '@START'"))?;
     let loss = match loss.strip_suffix('%') {
         Some(p) => p.parse::<f64>().map(|v| v / 100.0),
         None => loss.parse::<f64>(),
@@ -39,7 +44,9 @@ pub fn parse(spec: &str) -> Result<DamageScenario, String> {
     };
     let (x_start_m, x_end_m) = match (kind, zone) {
         (DamageKind::Local, Some(z)) => {
-            let (a, b) = z.split_once('-').ok_or_else(|| err("zone must be X0-X1 in m"))?;
+            let (a, b) = z
+                .split_once('-')
+                .ok_or_else(|| err("zone must be X0-X1 in m"))?;
             let a: f64 = a.parse().map_err(|_| err("zone start is not a number"))?;
             let b: f64 = b.parse().map_err(|_| err("zone end is not a number"))?;
             if b <= a {
@@ -51,7 +58,14 @@ pub fn parse(spec: &str) -> Result<DamageScenario, String> {
         (DamageKind::Global, Some(_)) => return Err(err("global damage takes no zone")),
         (DamageKind::Global, None) => (0.0, 0.0),
     };
-    Ok(DamageScenario { kind, start_s, ramp_s, loss, x_start_m, x_end_m })
+    Ok(DamageScenario {
+        kind,
+        start_s,
+        ramp_s,
+        loss,
+        x_start_m,
+        x_end_m,
+    })
 }
 
 #[cfg(test)]
@@ -77,6 +91,10 @@ mod tests {
         assert!(parse("global").unwrap_err().contains("missing ':'"));
         assert!(parse("global:150%@0s").unwrap_err().contains("[0, 1)"));
         assert!(parse("local:30%@0s").unwrap_err().contains("zone"));
-        assert!(parse("shear:3%@0s").unwrap_err().contains("global or local"));
+        assert!(
+            parse("shear:3%@0s")
+                .unwrap_err()
+                .contains("global or local")
+        );
     }
 }

@@ -102,7 +102,8 @@ impl Bridge {
     /// Young's modulus at deck temperature `t_c`, Pa.
     pub fn modulus_at(&self, t_c: f64) -> f64 {
         self.youngs_modulus_pa
-            * (1.0 + self.modulus_temperature_coefficient_per_c * (t_c - self.reference_temperature_c))
+            * (1.0
+                + self.modulus_temperature_coefficient_per_c * (t_c - self.reference_temperature_c))
     }
 }
 

@@ -430,9 +430,9 @@ impl TrafficConfig {
                 self.speed_mean_mps
             ));
         }
-        if !(self.speed_std_mps > 0.0 && self.speed_std_mps.is_finite()) {
+        if !(self.speed_std_mps >= 0.0 && self.speed_std_mps.is_finite()) {
             out.push(format!(
-                "traffic.speed_std_mps must be > 0, got {}",
+                "traffic.speed_std_mps must be ≥ 0 (0 = every vehicle at the mean speed), got {}",
                 self.speed_std_mps
             ));
         }
