@@ -1,26 +1,177 @@
-//! `bridgewatch simulate`: play synthetic traffic over a site and record it.
+//! `bridgewatch simulate`: play synthetic traffic over a site with the built-in VBI simulator and
+//! record what a SiWIM-style logger would have recorded (blocks, temperature) together with the
+//! ground truth of every vehicle, to an MCAP file.
 
+use anyhow::Context;
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+
+use crate::config::Site;
+use crate::config::simulator::RoadProfileConfig;
+use crate::ingest::mcap::McapRecorder;
+use crate::model::{NS_PER_S, SourceItem, VehicleTruth};
+use crate::vbi::damage::DamageSchedule;
+use crate::vbi::sim::Simulator;
+use crate::vbi::traffic::{TrafficGenerator, calibration_run};
 
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Site file.
     #[arg(long, default_value = "config/default.toml")]
     pub config: std::path::PathBuf,
-    /// How long to simulate (e.g. 2h, 30min, 7d).
-    #[arg(long, default_value = "1h")]
-    pub duration: String,
-    /// Random seed for traffic, noise and environment.
+    /// How long to simulate (e.g. 2h, 30min, 7d). With --calibration, the default is just long
+    /// enough for the calibration trucks.
+    #[arg(long)]
+    pub duration: Option<String>,
+    /// Random seed for traffic, noise and environment (the road comes from the site file's
+    /// `road.profile.seed`, so it stays the same across runs as on a real bridge).
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
     /// Output MCAP file.
     #[arg(long, default_value = "traffic.mcap")]
     pub out: std::path::PathBuf,
+    /// Damage scenario, repeatable: KIND:LOSS@START[+RAMP][:X0-X1], e.g. `global:3%@1h`,
+    /// `global:5%@10d+30d`, `local:30%@0s:2.8-3.2`.
+    #[arg(long = "damage", value_name = "SPEC")]
+    pub damage: Vec<String>,
+    /// Road surface: an ISO 8608 class A–H, or `smooth` (overrides the site file).
+    #[arg(long, value_name = "CLASS")]
+    pub road_class: Option<String>,
+    /// Play a calibration run of N known 5-axle trucks (plus one 2-axle), each crossing alone in
+    /// lane 1, instead of random traffic.
+    #[arg(long, value_name = "N")]
+    pub calibration: Option<usize>,
+    /// Only one vehicle on the bridge at a time (for accuracy tests).
+    #[arg(long)]
+    pub single_presence: bool,
+    /// Only vehicles of this class code (`11`, `12`, `22`, `113`).
+    #[arg(long, value_name = "CODE")]
+    pub class: Option<String>,
+    /// Mean vehicles per day over all lanes (overrides the site file).
+    #[arg(long, value_name = "N")]
+    pub vehicles_per_day: Option<f64>,
+}
+
+/// Apply the command-line overrides to the site's simulator section and validate again.
+pub fn site_with_overrides(args: &SimulateArgs) -> anyhow::Result<Site> {
+    let mut site = Site::load(&args.config)?;
+    let sim = &mut site.simulator;
+    if let Some(class) = &args.road_class {
+        sim.road.profile = if class.eq_ignore_ascii_case("smooth") {
+            RoadProfileConfig::Smooth
+        } else {
+            let seed = match &sim.road.profile {
+                RoadProfileConfig::Iso8608 { seed, .. } => *seed,
+                _ => 1,
+            };
+            RoadProfileConfig::Iso8608 { class: class.to_ascii_uppercase(), seed }
+        };
+    }
+    if args.single_presence {
+        sim.traffic.single_presence = true;
+    }
+    if let Some(c) = &args.class {
+        sim.traffic.only_class = Some(c.clone());
+    }
+    if let Some(v) = args.vehicles_per_day {
+        sim.traffic.vehicles_per_day = v;
+    }
+    for spec in &args.damage {
+        sim.damage.push(super::damage_spec::parse(spec).map_err(anyhow::Error::msg)?);
+    }
+    let problems = sim.validate(&site.channels);
+    if !problems.is_empty() {
+        return Err(crate::config::ConfigError::Invalid {
+            path: "command-line overrides".into(),
+            problems,
+        }
+        .into());
+    }
+    Ok(site)
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
-    let site = crate::config::Site::load(&args.config)?;
-    let duration = super::parse_duration_s(&args.duration).map_err(anyhow::Error::msg)?;
-    tracing::info!(site = %site.name, duration_s = duration, seed = args.seed, "simulate: not yet wired");
-    anyhow::bail!("simulate is not implemented yet")
+    let site = site_with_overrides(&args)?;
+    let start_ns = site.simulator.environment.start_unix_s * NS_PER_S;
+    let damage = DamageSchedule::new(&site.simulator.damage);
+
+    let (traffic, duration_s): (Box<dyn Iterator<Item = VehicleTruth>>, f64) =
+        match args.calibration {
+            Some(n) => {
+                let trucks = calibration_run(&site, n, args.seed);
+                let last = trucks.last().map_or(start_ns, |t| t.arrival_ns);
+                let needed = (last - start_ns) as f64 / NS_PER_S as f64 + 10.0;
+                let d = match &args.duration {
+                    Some(d) => super::parse_duration_s(d).map_err(anyhow::Error::msg)?,
+                    None => needed.ceil(),
+                };
+                (Box::new(trucks.into_iter()), d)
+            }
+            None => {
+                let d = super::parse_duration_s(args.duration.as_deref().unwrap_or("1h"))
+                    .map_err(anyhow::Error::msg)?;
+                let generator = TrafficGenerator::new(&site, args.seed)
+                    .map_err(|e| anyhow::anyhow!("traffic: {e}"))?;
+                (Box::new(generator), d)
+            }
+        };
+    if !(duration_s > 0.0) {
+        anyhow::bail!("--duration must be positive");
+    }
+    let end_ns = start_ns + (duration_s * NS_PER_S as f64) as i64;
+    let sim = Simulator::new(&site, args.seed, traffic, damage)
+        .context("setting up the simulator")?
+        .until_ns(end_ns);
+
+    let mut rec = McapRecorder::create_file(&args.out, &site)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let bar = progress_bar(duration_s);
+    tracing::info!(
+        site = %site.name,
+        duration_s,
+        seed = args.seed,
+        out = %args.out.display(),
+        "simulating"
+    );
+    let mut vehicles = 0u64;
+    let mut blocks = 0u64;
+    for item in sim {
+        match &item {
+            SourceItem::Block(b) => {
+                blocks += 1;
+                bar.set_position(((b.start_ns - start_ns) / NS_PER_S).max(0) as u64);
+            }
+            SourceItem::Truth(_) => {
+                vehicles += 1;
+                bar.set_message(format!("{vehicles} vehicles"));
+            }
+            SourceItem::Temperature(_) => {}
+        }
+        rec.write(&item).with_context(|| format!("writing {}", args.out.display()))?;
+    }
+    let (_, summary) = rec.finish().with_context(|| format!("finishing {}", args.out.display()))?;
+    bar.finish_and_clear();
+    tracing::info!(vehicles, blocks, messages = ?summary.messages, "wrote {}", args.out.display());
+    eprintln!(
+        "wrote {}: {blocks} blocks ({duration_s:.0} s), {vehicles} vehicles",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// A progress bar over simulated seconds with an estimate of the time left; hidden when stderr
+/// is not a terminal.
+pub fn progress_bar(total_s: f64) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(total_s.ceil() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} s simulated ({per_sec}, ETA {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
 }
