@@ -7,6 +7,7 @@
 use std::f64::consts::PI;
 use std::hint::black_box;
 
+use bridgewatch::signal::cwt::{CwtParams, Wavelet, cwt};
 use bridgewatch::signal::emd::{EmdParams, emd};
 use bridgewatch::signal::savgol::{SavGolParams, SavitzkyGolay};
 use bridgewatch::signal::xcorr::{XcorrParams, xcorr_peak};
@@ -50,6 +51,22 @@ fn benches(c: &mut Criterion) {
     let x = event();
     c.bench_function("emd 4 s @ 512 Hz (default params)", |b| {
         b.iter(|| emd(black_box(&x), EmdParams::default()).unwrap())
+    });
+    let mlp = CwtParams::log_spaced(Wavelet::littlewood_paley(), 2.0, 100.0, 64).with_padding(256);
+    c.bench_function("cwt MLP 64 scales 4 s @ 512 Hz", |b| {
+        b.iter(|| cwt(black_box(&x), FS, &mlp).unwrap())
+    });
+    let morlet = CwtParams::log_spaced(Wavelet::morlet(), 2.0, 100.0, 64).with_padding(256);
+    c.bench_function("cwt Morlet 64 scales 4 s @ 512 Hz", |b| {
+        b.iter(|| cwt(black_box(&x), FS, &morlet).unwrap())
+    });
+    c.bench_function("cwt MLP 64 scales + normalise + ridge", |b| {
+        b.iter(|| {
+            cwt(black_box(&x), FS, &mlp)
+                .unwrap()
+                .normalised()
+                .ridge(1.0)
+        })
     });
     let sg = SavitzkyGolay::new(SavGolParams::default(), 2, FS).unwrap();
     c.bench_function("savgol 2nd derivative (21, 4) 4 s @ 512 Hz", |b| {

@@ -319,10 +319,10 @@ pub fn emd(x: &[f64], params: EmdParams) -> Result<Emd> {
                     for ((m, u), l) in mean.iter().zip(&env.upper).zip(&env.lower) {
                         let amp = 0.5 * (u - l).abs();
                         let ratio = m.abs() / amp;
-                        if !(ratio <= theta1) {
+                        if ratio.is_nan() || ratio > theta1 {
                             above1 += 1;
                         }
-                        if !(ratio <= theta2) {
+                        if ratio.is_nan() || ratio > theta2 {
                             above2 = true;
                         }
                     }

@@ -46,7 +46,7 @@ pub fn moving_average(x: &[f64], len: usize) -> Result<Vec<f64>> {
     let n = x.len();
     let p = prefix_sums(x);
     let h = len / 2;
-    let even = len % 2 == 0;
+    let even = len.is_multiple_of(2);
     let out = (0..n)
         .map(|i| {
             let hi = h.min(i).min(n - 1 - i);
@@ -177,7 +177,7 @@ mod tests {
         for len in [5usize, 9, 6, 12] {
             let l = len as f64;
             let mut gain = (l * w / 2.0).sin() / (l * (w / 2.0).sin());
-            if len % 2 == 0 {
+            if len.is_multiple_of(2) {
                 gain *= (w / 2.0).cos();
             }
             let y = moving_average(&x, len).unwrap();

@@ -22,7 +22,7 @@ pub fn analytic_signal(x: &[f64]) -> Result<Vec<Complex64>> {
     // Bins 1 .. ceil(n/2)−1 are doubled; the Nyquist bin n/2 (even n) is kept as is.
     let half = n.div_ceil(2);
     for (k, c) in buf.iter_mut().enumerate() {
-        if k == 0 || (n % 2 == 0 && k == n / 2) {
+        if k == 0 || (n.is_multiple_of(2) && k == n / 2) {
             continue;
         }
         if k < half {

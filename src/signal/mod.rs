@@ -26,7 +26,7 @@
 //! The algorithms, their references and the numbers the tests check are in `docs/signal.md`.
 
 pub mod butter;
-// cwt: in progress
+pub mod cwt;
 pub mod emd;
 pub mod filter;
 pub mod hilbert;

@@ -33,7 +33,7 @@ impl SavGolParams {
     }
 
     fn validate(&self) -> Result<()> {
-        if self.window % 2 == 0 {
+        if self.window.is_multiple_of(2) {
             return Err(SignalError::InvalidParameter {
                 name: "window",
                 reason: format!("Savitzky-Golay window must be odd, got {}", self.window),

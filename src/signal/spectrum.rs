@@ -98,7 +98,7 @@ impl Spectrum {
     /// interpolation (plain parabolic when a neighbour is zero). A maximum on the band edge is
     /// returned unrefined.
     pub fn peak(&self, f_lo_hz: f64, f_hi_hz: f64) -> Result<SpectralPeak> {
-        if !(f_lo_hz <= f_hi_hz) {
+        if f_lo_hz.is_nan() || f_hi_hz.is_nan() || f_lo_hz > f_hi_hz {
             return Err(SignalError::InvalidParameter {
                 name: "f_lo_hz",
                 reason: format!("band [{f_lo_hz}, {f_hi_hz}] Hz is empty"),
