@@ -5,6 +5,10 @@
 //! (`ingest`, `store`, `api`, `alert`, `daemon`) that only moves data between them. The data that
 //! crosses room boundaries lives in [`model`].
 
+// `!(x >= 0.0)` is how this crate rejects NaN together with out-of-range values; the lint's
+// suggested `partial_cmp` form hides that intent.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod cli;
 pub mod config;
 pub mod ingest;

@@ -65,7 +65,10 @@ pub fn site_with_overrides(args: &SimulateArgs) -> anyhow::Result<Site> {
                 RoadProfileConfig::Iso8608 { seed, .. } => *seed,
                 _ => 1,
             };
-            RoadProfileConfig::Iso8608 { class: class.to_ascii_uppercase(), seed }
+            RoadProfileConfig::Iso8608 {
+                class: class.to_ascii_uppercase(),
+                seed,
+            }
         };
     }
     if args.single_presence {
@@ -78,7 +81,8 @@ pub fn site_with_overrides(args: &SimulateArgs) -> anyhow::Result<Site> {
         sim.traffic.vehicles_per_day = v;
     }
     for spec in &args.damage {
-        sim.damage.push(super::damage_spec::parse(spec).map_err(anyhow::Error::msg)?);
+        sim.damage
+            .push(super::damage_spec::parse(spec).map_err(anyhow::Error::msg)?);
     }
     let problems = sim.validate(&site.channels);
     if !problems.is_empty() {
@@ -148,9 +152,12 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             }
             SourceItem::Temperature(_) => {}
         }
-        rec.write(&item).with_context(|| format!("writing {}", args.out.display()))?;
+        rec.write(&item)
+            .with_context(|| format!("writing {}", args.out.display()))?;
     }
-    let (_, summary) = rec.finish().with_context(|| format!("finishing {}", args.out.display()))?;
+    let (_, summary) = rec
+        .finish()
+        .with_context(|| format!("finishing {}", args.out.display()))?;
     bar.finish_and_clear();
     tracing::info!(vehicles, blocks, messages = ?summary.messages, "wrote {}", args.out.display());
     eprintln!(
