@@ -13,3 +13,8 @@ pub mod monitor;
 pub mod wim;
 pub mod signal;
 pub mod vbi;
+// The durable shell rooms; behind the `store` feature until verified (see docs/storage.md).
+#[cfg(feature = "store")]
+pub mod alert;
+#[cfg(feature = "store")]
+pub mod store;
