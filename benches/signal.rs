@@ -69,7 +69,7 @@ fn benches(c: &mut Criterion) {
         })
     });
     let sg = SavitzkyGolay::new(SavGolParams::default(), 2, FS).unwrap();
-    c.bench_function("savgol 2nd derivative (21, 4) 4 s @ 512 Hz", |b| {
+    c.bench_function("savgol 2nd derivative (15, 6) 4 s @ 512 Hz", |b| {
         b.iter(|| sg.apply(black_box(&x)).unwrap())
     });
     let (a, d) = fad_pair();
