@@ -112,6 +112,17 @@ impl Wavelet {
         }
     }
 
+    /// Range of `u = aω` outside which `ψ̂(u)` is zero; the Morlet Gaussian is truncated at
+    /// `|u − ω₀| > 9` (relative weight below 3e-18).
+    fn support(&self) -> (f64, f64) {
+        match *self {
+            Wavelet::Morlet { omega0 } => ((omega0 - 9.0).max(0.0), omega0 + 9.0),
+            Wavelet::LittlewoodPaley { sigma } => {
+                (std::f64::consts::PI, sigma * std::f64::consts::PI)
+            }
+        }
+    }
+
     fn spectrum_peak(&self) -> f64 {
         match *self {
             Wavelet::Morlet { .. } => std::f64::consts::PI.powf(-0.25),
@@ -232,7 +243,11 @@ pub fn cwt(x: &[f64], fs_hz: f64, params: &CwtParams) -> Result<Scalogram> {
             CwtNormalisation::Energy => a.sqrt(),
         };
         buf.iter_mut().for_each(|c| *c = Complex64::new(0.0, 0.0));
-        for k in 1..=nfft / 2 {
+        // Only the bins inside the wavelet's (truncated) support are non-zero.
+        let (u_lo, u_hi) = wavelet.support();
+        let k_lo = ((u_lo / (a * dw)).floor().max(1.0)) as usize;
+        let k_hi = ((u_hi / (a * dw)).ceil() as usize).min(nfft / 2);
+        for k in k_lo..=k_hi {
             let g = wavelet.spectrum(a * dw * k as f64);
             if g != 0.0 {
                 buf[k] = spec[k] * (g * gain);
