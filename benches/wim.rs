@@ -1,8 +1,43 @@
-//! Criterion benchmarks of the `wim` room (filled in by the room's work).
+//! Criterion benchmarks of the `wim` room: the whole per-event path for a 5-axle truck.
+//!
+//! One iteration feeds a fresh engine the two 1 s blocks that hold one articulated 5-axle truck
+//! (zero tracking and triggers on all 16 channels × 1024 samples, then for the event: FAD axle
+//! detection, speed, strain Moses and acceleration Moses). Events per second = 1 / time per
+//! iteration. Target (issue 3): ≥ 2,000 events/s on one core.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use bridgewatch::config::Site;
+use bridgewatch::model::NS_PER_S;
+use bridgewatch::wim::testkit::{self, SynthParams};
+use bridgewatch::wim::{WimEngine, WimOutput};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
 
-fn benches(_c: &mut Criterion) {}
+fn per_event(c: &mut Criterion) {
+    let site = Site::default_site();
+    let t0 = 1_400_000_000 * NS_PER_S;
+    let truth = testkit::artic5(0, 1, t0 + 300_000_000, 22.0);
+    let blocks = testkit::render(&site, &SynthParams::default(), &[truth], t0, 0, 2);
+    let engine = WimEngine::new(&site, None).expect("engine");
+    let mut g = c.benchmark_group("wim");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("event_5_axle_truck", |b| {
+        b.iter(|| {
+            let mut e = engine.clone();
+            let mut n = 0;
+            for blk in &blocks {
+                n += e
+                    .push_block(black_box(blk))
+                    .iter()
+                    .filter(|o| matches!(o, WimOutput::Vehicle { .. }))
+                    .count();
+            }
+            n += e.flush().len();
+            assert_eq!(n, 1);
+            n
+        })
+    });
+    g.finish();
+}
 
-criterion_group!(group, benches);
+criterion_group!(group, per_event);
 criterion_main!(group);

@@ -19,6 +19,8 @@ pub struct SiteFile {
     pub temperature: TemperatureSection,
     #[serde(default)]
     pub simulator: SimulatorConfig,
+    #[serde(default)]
+    pub wim: super::wim::WimConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -323,6 +325,9 @@ impl SiteFile {
         for msg in self.simulator.validate(&channels) {
             p.push("simulator", msg);
         }
+        for msg in self.wim.validate() {
+            p.0.push(msg);
+        }
 
         if !p.0.is_empty() {
             return Err(p.0);
@@ -353,6 +358,7 @@ impl SiteFile {
                 max_age_s: max_age,
             },
             simulator: self.simulator.clone(),
+            wim: self.wim.clone(),
         })
     }
 }

@@ -9,11 +9,13 @@
 pub mod file;
 pub mod quantity;
 pub mod simulator;
+pub mod wim;
 
 use std::path::Path;
 
 pub use file::SiteFile;
 pub use simulator::SimulatorConfig;
+pub use wim::WimConfig;
 
 /// A configuration error: every problem found, each with the field it is about.
 #[derive(Debug, thiserror::Error)]
@@ -160,6 +162,8 @@ pub struct Site {
     pub temperature: TemperatureSensor,
     /// The simulator's settings (defaults when the file has no `[simulator]` section).
     pub simulator: SimulatorConfig,
+    /// The B-WIM engine's tuning (defaults when the file has no `[wim]` section).
+    pub wim: WimConfig,
 }
 
 impl Site {

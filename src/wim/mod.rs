@@ -1,1 +1,54 @@
-//! placeholder: the wim room (see ARCHITECTURE.md).
+//! The B-WIM engine: from 512 Hz blocks to weighed vehicles.
+//!
+//! SiWIM's module chain, one module per stage: [`offset`] (zero level while the bridge is empty)
+//! → [`split`] (events by trigger levels with hysteresis) → [`speed`] (FAD cross-correlation) →
+//! [`axles`] (FAD axle detection, spacings, groups, class) → [`weigh`] (Moses least squares on the
+//! strain influence line) and [`accel`] (seed-000's acceleration-based B-WIM on derived
+//! acceleration). [`calibrate`] builds influence lines from trucks of known weight, [`cost323`]
+//! scores the result against ground truth, and [`engine`] wires the stages into a streaming
+//! processor. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
+
+pub mod accel;
+pub mod axles;
+pub mod calibrate;
+pub mod cost323;
+mod dsp;
+pub mod engine;
+pub mod il;
+pub mod offset;
+pub mod speed;
+pub mod split;
+pub mod testkit;
+pub mod weigh;
+
+#[cfg(test)]
+mod tests;
+
+pub use calibrate::Calibration;
+pub use engine::{WimEngine, WimOutput};
+pub use il::InfluenceLine;
+
+/// Errors of the wim room.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum WimError {
+    #[error("lane {0} is not in the site")]
+    UnknownLane(u8),
+    #[error("channel {0} is not in the site")]
+    UnknownChannel(u16),
+    #[error("block has {got} channels, the site has {expected}")]
+    ChannelCount { expected: usize, got: usize },
+    #[error("block sample rate {got} Hz differs from the site's {expected} Hz")]
+    SampleRate { expected: u32, got: u32 },
+    #[error("Moses solve needs at least {needed} samples, got {got}")]
+    TooFewSamples { needed: usize, got: usize },
+    #[error("no axles to weigh")]
+    NoAxles,
+    #[error("numerical failure: {0}")]
+    Numerical(String),
+    #[error("calibration: {0}")]
+    Calibration(String),
+    #[error("calibration file: {0}")]
+    CalibrationFile(String),
+    #[error("COST 323: {0}")]
+    Cost323(String),
+}

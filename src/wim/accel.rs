@@ -1,0 +1,114 @@
+//! Acceleration-based B-WIM (seed-000 §2): Moses on a derived acceleration signal.
+//!
+//! seed-000 turns the mid-span strain of one sensor (sensor 6) into an "acceleration" by a second
+//! time difference and runs Moses' least squares on it against an acceleration influence line.
+//! A plain second difference amplifies white noise by √6·fs² per sample; here the derivative is a
+//! Savitzky–Golay quadratic second derivative over `w` samples (default 11 ≈ 21 ms at 512 Hz).
+//! Its white-noise gain √Σc_k² is 36× lower than the plain difference's √6 while it keeps 70 % of
+//! the amplitude of the 33 Hz first bending mode of the default deck (w = 5: 4.6× and 94 %;
+//! w = 21: 183× and 21 %) — the window trades noise against the dynamic content seed-000 uses. A site's accelerometer channel, where
+//! configured, is used as measured.
+//!
+//! Speed dependence (seed-000 §6 item 2): an acceleration line is not speed-invariant. Two lines
+//! are used. Uncalibrated: the theoretical design matrix is the same SG second derivative applied
+//! to each column of the sensor's static strain line sampled at the measured speed, so it is exact
+//! for quasi-static response at any speed. Calibrated: one line per lane in x, stored per unit v²
+//! (derived acceleration ÷ v², i.e. ∂²ε/∂s²), resampled by x = v·t and scaled by v² — exact for
+//! the quasi-static part and a first-order approximation for the dynamic part away from the
+//! calibration speeds (the file records their range).
+
+use super::dsp::sg_second_derivative;
+use super::il::InfluenceLine;
+use nalgebra::DMatrix;
+
+/// Derived acceleration (strain per s²) of a strain record at `fs` Hz.
+pub fn derive(strain: &[f64], window: usize, fs: f64) -> Vec<f64> {
+    sg_second_derivative(strain, window)
+        .into_iter()
+        .map(|v| v * fs * fs)
+        .collect()
+}
+
+/// Theoretical acceleration design matrix: SG″ of each column of the static strain line.
+pub fn theoretical_design(
+    strain_il: &InfluenceLine,
+    first_axle_s: &[f64],
+    offsets_m: &[f64],
+    window: usize,
+    fs: f64,
+) -> DMatrix<f64> {
+    let n = first_axle_s.len();
+    let mut phi = DMatrix::zeros(n, offsets_m.len());
+    for (j, d) in offsets_m.iter().enumerate() {
+        let col: Vec<f64> = first_axle_s.iter().map(|s| strain_il.at(s - d)).collect();
+        let a = derive(&col, window, fs);
+        for i in 0..n {
+            phi[(i, j)] = a[i];
+        }
+    }
+    phi
+}
+
+/// Calibrated acceleration design matrix: v²·a(s − d_j) with `a` per unit v².
+pub fn calibrated_design(
+    accel_il: &InfluenceLine,
+    first_axle_s: &[f64],
+    offsets_m: &[f64],
+    speed_mps: f64,
+) -> DMatrix<f64> {
+    let v2 = speed_mps * speed_mps;
+    DMatrix::from_fn(first_axle_s.len(), offsets_m.len(), |i, j| {
+        v2 * accel_il.at(first_axle_s[i] - offsets_m[j])
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derived_acceleration_of_a_sinusoid() {
+        // ε = A sin(2π f t): ε″ = −(2π f)² ε. At f = 2 Hz, fs = 512, w = 21 the quadratic SG
+        // window spans ±0.25 rad of phase; its gain Σc_k·cos(kθ)/(−θ²) is 0.9953 (computed by hand from the coefficients); allow 1 %.
+        let fs = 512.0;
+        let f = 2.0;
+        let x: Vec<f64> = (0..1024)
+            .map(|i| (2.0 * std::f64::consts::PI * f * i as f64 / fs).sin())
+            .collect();
+        let a = derive(&x, 21, fs);
+        let w2 = (2.0 * std::f64::consts::PI * f).powi(2);
+        for i in [200, 300, 333] {
+            assert!(
+                (a[i] + w2 * x[i]).abs() < 0.01 * w2,
+                "{} vs {}",
+                a[i],
+                -w2 * x[i]
+            );
+        }
+    }
+
+    #[test]
+    fn theoretical_design_equals_v2_times_calibrated_line_of_the_same_shape() {
+        // For a smooth line I(s) = exp(−(s−3)²/2), SG″ in time of I(v t) ≈ v²·I″(s).
+        let il = InfluenceLine::from_fn(-2.0, 0.001, 10_001, |s| (-(s - 3.0).powi(2) / 2.0).exp());
+        let d2 = InfluenceLine::from_fn(-2.0, 0.001, 10_001, |s| {
+            ((s - 3.0).powi(2) - 1.0) * (-(s - 3.0).powi(2) / 2.0).exp()
+        });
+        let v = 20.0;
+        let fs = 512.0;
+        let s: Vec<f64> = (0..300).map(|i| v * i as f64 / fs).collect();
+        let a = theoretical_design(&il, &s, &[0.0], 11, fs);
+        let b = calibrated_design(&d2, &s, &[0.0], v);
+        // Window of 11 samples = 0.43 m, small against the 1 m σ of the bump: the quadratic fit's
+        // curvature error is O((w·v/fs)²/σ²) ≈ 1 %; allow 3 % of the peak.
+        let peak = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        for i in 10..290 {
+            assert!(
+                (a[(i, 0)] - b[(i, 0)]).abs() < 0.03 * peak,
+                "{i}: {} vs {}",
+                a[(i, 0)],
+                b[(i, 0)]
+            );
+        }
+    }
+}

@@ -1,0 +1,377 @@
+//! Influence-line calibration from trucks of known axle loads and spacings, and its file format.
+//!
+//! Two methods, for strain and for derived acceleration:
+//!
+//! * **Matrix method** (OBrien, Quilligan & Karoumi 2006, "Calculating an influence line from
+//!   direct measurements"; seed-000 §2.3): with known loads W_j and offsets d_j, the response of
+//!   every scan is linear in the line's ordinates, R_i = Σ_j W_j·I(s_i − d_j), I sampled on a grid
+//!   with linear interpolation. All trucks' scans are stacked into one least-squares system,
+//!   regularised by a second-difference smoothness penalty λ·‖D₂·I‖ (λ = `smoothing` × the RMS
+//!   column norm of the system), and solved by Householder QR.
+//! * **Per-truck aligned mean** (seed-000 §2.3, field): the same solve for each truck alone; the
+//!   lines are shifted (linear interpolation) so that their highest peaks coincide at the mean peak
+//!   position, then averaged.
+//!
+//! The acceleration line is calibrated on derived acceleration ÷ v² (see [`super::accel`]). The
+//! result is a versioned JSON document ([`Calibration`]) with its metadata.
+
+use super::WimError;
+use super::engine::{WimEngine, WimOutput, match_truth};
+use super::il::InfluenceLine;
+use crate::config::Site;
+use crate::model::{Block, EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Version of the calibration file format this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// How the lines were calibrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalibrationMethod {
+    Matrix,
+    PerTruckAligned,
+}
+
+/// One lane's calibrated lines.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LaneCalibration {
+    pub lane: u8,
+    /// The weighing channels whose sum the strain line describes.
+    pub weighing_channels: Vec<u16>,
+    /// Strain line of the weighing sum, strain per N.
+    pub strain: InfluenceLine,
+    /// Channel of the acceleration line, if calibrated.
+    pub acceleration_channel: Option<u16>,
+    /// Acceleration line per unit v² (strain·s⁻² per N per (m/s)²).
+    pub acceleration: Option<InfluenceLine>,
+    pub trucks: usize,
+    /// Range of the calibration trucks' deck temperatures, °C.
+    pub temperature_range_c: [f64; 2],
+    /// Range of their speeds, m/s.
+    pub speed_range_mps: [f64; 2],
+}
+
+/// A calibration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    pub format_version: u32,
+    pub site: String,
+    /// When it was made, as the caller states it (e.g. RFC 3339).
+    pub created: String,
+    pub method: CalibrationMethod,
+    pub lanes: Vec<LaneCalibration>,
+}
+
+impl Calibration {
+    pub fn lane(&self, id: u8) -> Option<&LaneCalibration> {
+        self.lanes.iter().find(|l| l.lane == id)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("calibration serialises")
+    }
+
+    /// Parse a calibration file, refusing other format versions.
+    pub fn from_json(text: &str) -> Result<Self, WimError> {
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| WimError::CalibrationFile(e.to_string()))?;
+        match v.get("format_version").and_then(|x| x.as_u64()) {
+            Some(x) if x == u64::from(FORMAT_VERSION) => {}
+            Some(x) => {
+                return Err(WimError::CalibrationFile(format!(
+                    "format version {x}, this build reads {FORMAT_VERSION}"
+                )));
+            }
+            None => return Err(WimError::CalibrationFile("no format_version".into())),
+        }
+        serde_json::from_value(v).map_err(|e| WimError::CalibrationFile(e.to_string()))
+    }
+
+    /// The calibration must name lanes and channels of `site` as the site has them.
+    pub fn check_site(&self, site: &Site) -> Result<(), WimError> {
+        for l in &self.lanes {
+            let lane = site.lane(l.lane).ok_or(WimError::UnknownLane(l.lane))?;
+            if lane.weighing_channels != l.weighing_channels {
+                return Err(WimError::CalibrationFile(format!(
+                    "lane {}: calibrated on channels {:?}, the site weighs with {:?}",
+                    l.lane, l.weighing_channels, lane.weighing_channels
+                )));
+            }
+            let bad = |il: &InfluenceLine| {
+                (il.dx_m.is_nan() || il.dx_m <= 0.0)
+                    || il.ordinates.len() < 2
+                    || il.ordinates.iter().any(|x| !x.is_finite())
+            };
+            if bad(&l.strain) || l.acceleration.as_ref().is_some_and(bad) {
+                return Err(WimError::CalibrationFile(format!(
+                    "lane {}: malformed influence line",
+                    l.lane
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One calibration truck: the engine's record and signals and the truck's truth.
+#[derive(Debug, Clone, Copy)]
+pub struct TruckPass<'a> {
+    pub record: &'a VehicleRecord,
+    pub signals: &'a EventSignals,
+    pub truth: &'a VehicleTruth,
+}
+
+/// Grid and smoothing of the calibrated lines.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridParams {
+    pub x0_m: f64,
+    pub dx_m: f64,
+    pub n: usize,
+    /// λ relative to the RMS column norm.
+    pub smoothing: f64,
+}
+
+impl GridParams {
+    /// The bridge plus 0.5 m either side, every 5 cm.
+    pub fn for_site(site: &Site) -> Self {
+        let l = site.bridge.length_m();
+        Self {
+            x0_m: -0.5,
+            dx_m: 0.05,
+            n: ((l + 1.0) / 0.05).round() as usize + 1,
+            smoothing: 0.02,
+        }
+    }
+}
+
+/// Rows of the matrix method for one truck: (row coefficients over the grid, response).
+fn truck_rows(
+    p: &TruckPass,
+    response: &[f64],
+    g: &GridParams,
+    rows: &mut Vec<(Vec<(usize, f64)>, f64)>,
+) {
+    let fs = f64::from(p.signals.sample_rate_hz);
+    let v = p.record.speed_mps;
+    let offsets = p.truth.axle_offsets_m();
+    let end = g.x0_m + g.dx_m * (g.n - 1) as f64;
+    for (i, r) in response.iter().enumerate() {
+        let t = (p.signals.start_ns - p.record.time_ns) as f64 / NS_PER_S as f64 + i as f64 / fs;
+        let s = v * t;
+        let mut coef = Vec::new();
+        for (w, d) in p.truth.axle_loads_n.iter().zip(&offsets) {
+            let u = (s - d - g.x0_m) / g.dx_m;
+            if u >= 0.0 && s - d <= end {
+                let k = (u.floor() as usize).min(g.n - 2);
+                let f = u - k as f64;
+                coef.push((k, w * (1.0 - f)));
+                coef.push((k + 1, w * f));
+            }
+        }
+        if !coef.is_empty() && r.is_finite() {
+            rows.push((coef, *r));
+        }
+    }
+}
+
+fn solve_rows(rows: &[(Vec<(usize, f64)>, f64)], g: &GridParams) -> Result<Vec<f64>, WimError> {
+    if rows.len() < g.n {
+        return Err(WimError::Calibration(format!(
+            "{} scans for {} ordinates",
+            rows.len(),
+            g.n
+        )));
+    }
+    let m = rows.len();
+    let mut a = DMatrix::zeros(m + g.n - 2, g.n);
+    let mut b = DVector::zeros(m + g.n - 2);
+    for (i, (coef, r)) in rows.iter().enumerate() {
+        for (k, c) in coef {
+            a[(i, *k)] += c;
+        }
+        b[i] = *r;
+    }
+    let rms_col = (a.iter().map(|x| x * x).sum::<f64>() / g.n as f64).sqrt();
+    let lambda = g.smoothing * rms_col;
+    for k in 0..g.n - 2 {
+        a[(m + k, k)] = lambda;
+        a[(m + k, k + 1)] = -2.0 * lambda;
+        a[(m + k, k + 2)] = lambda;
+    }
+    let qr = a.qr();
+    let mut qtb = b;
+    qr.q_tr_mul(&mut qtb);
+    let r = qr.r();
+    let rhs = qtb.rows(0, g.n).into_owned();
+    let x = r.solve_upper_triangular(&rhs).ok_or_else(|| {
+        WimError::Calibration("singular calibration system (trucks do not cover the line)".into())
+    })?;
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(WimError::Calibration("non-finite ordinates".into()));
+    }
+    Ok(x.iter().copied().collect())
+}
+
+fn line(g: &GridParams, ordinates: Vec<f64>) -> InfluenceLine {
+    InfluenceLine {
+        x0_m: g.x0_m,
+        dx_m: g.dx_m,
+        ordinates,
+    }
+}
+
+/// Calibrate one line from `passes`; `response(pass)` gives the signal to fit.
+pub fn calibrate_line(
+    passes: &[TruckPass],
+    response: impl Fn(&TruckPass) -> Vec<f64>,
+    g: &GridParams,
+    method: CalibrationMethod,
+) -> Result<InfluenceLine, WimError> {
+    if passes.is_empty() {
+        return Err(WimError::Calibration("no calibration trucks".into()));
+    }
+    match method {
+        CalibrationMethod::Matrix => {
+            let mut rows = Vec::new();
+            for p in passes {
+                truck_rows(p, &response(p), g, &mut rows);
+            }
+            Ok(line(g, solve_rows(&rows, g)?))
+        }
+        CalibrationMethod::PerTruckAligned => {
+            let mut lines = Vec::new();
+            for p in passes {
+                let mut rows = Vec::new();
+                truck_rows(p, &response(p), g, &mut rows);
+                lines.push(line(g, solve_rows(&rows, g)?));
+            }
+            let peaks: Vec<f64> = lines.iter().map(|l| l.peak().0).collect();
+            let mean_peak = peaks.iter().sum::<f64>() / peaks.len() as f64;
+            let ord = (0..g.n)
+                .map(|k| {
+                    let s = g.x0_m + k as f64 * g.dx_m;
+                    lines
+                        .iter()
+                        .zip(&peaks)
+                        .map(|(l, p)| l.at(s + p - mean_peak))
+                        .sum::<f64>()
+                        / lines.len() as f64
+                })
+                .collect();
+            Ok(line(g, ord))
+        }
+    }
+}
+
+/// Calibrate every lane that has trucks: run an uncalibrated engine over `blocks`, match its
+/// vehicles to `truths` (by lane and time, ±0.2 s), and fit the lines. Trucks whose detected
+/// axle count differs from the truth are left out.
+pub fn calibrate(
+    site: &Site,
+    blocks: &[Block],
+    truths: &[VehicleTruth],
+    method: CalibrationMethod,
+    created: &str,
+) -> Result<Calibration, WimError> {
+    let mut engine = WimEngine::new(site, None)?;
+    let mut vehicles = Vec::new();
+    for b in blocks {
+        vehicles.extend(engine.push_block(b));
+    }
+    vehicles.extend(engine.flush());
+    let (records, signals): (Vec<VehicleRecord>, Vec<EventSignals>) = vehicles
+        .into_iter()
+        .filter_map(|o| match o {
+            WimOutput::Vehicle { record, signals } => Some((*record, *signals)),
+            WimOutput::Rejected(_) => None,
+        })
+        .unzip();
+    let pairs = match_truth(&records, truths, NS_PER_S / 5);
+    let g = GridParams::for_site(site);
+    let mut lanes = Vec::new();
+    for lane in &site.lanes {
+        let passes: Vec<TruckPass> = pairs
+            .iter()
+            .filter(|(r, t)| {
+                records[*r].lane == lane.id
+                    && records[*r].axle_count() == truths[*t].axle_loads_n.len()
+            })
+            .map(|(r, t)| TruckPass {
+                record: &records[*r],
+                signals: &signals[*r],
+                truth: &truths[*t],
+            })
+            .collect();
+        if passes.is_empty() {
+            continue;
+        }
+        let strain = calibrate_line(
+            &passes,
+            |p| {
+                p.signals
+                    .weighing_sum
+                    .iter()
+                    .map(|x| f64::from(*x))
+                    .collect()
+            },
+            &g,
+            method,
+        )?;
+        let acc_channel = site
+            .wim
+            .accel_sources
+            .iter()
+            .find(|a| a.lane == lane.id)
+            .map(|a| a.channel);
+        let acceleration =
+            if acc_channel.is_some() && passes.iter().all(|p| !p.signals.acceleration.is_empty()) {
+                Some(calibrate_line(
+                    &passes,
+                    |p| {
+                        let v2 = p.record.speed_mps.powi(2);
+                        p.signals
+                            .acceleration
+                            .iter()
+                            .map(|x| f64::from(*x) / v2)
+                            .collect()
+                    },
+                    &g,
+                    method,
+                )?)
+            } else {
+                None
+            };
+        let range = |f: &dyn Fn(&TruckPass) -> f64| {
+            passes
+                .iter()
+                .map(f)
+                .fold([f64::INFINITY, f64::NEG_INFINITY], |[a, b], x| {
+                    [a.min(x), b.max(x)]
+                })
+        };
+        lanes.push(LaneCalibration {
+            lane: lane.id,
+            weighing_channels: lane.weighing_channels.clone(),
+            strain,
+            acceleration_channel: acc_channel,
+            acceleration,
+            trucks: passes.len(),
+            temperature_range_c: range(&|p| p.truth.temperature_c),
+            speed_range_mps: range(&|p| p.record.speed_mps),
+        });
+    }
+    if lanes.is_empty() {
+        return Err(WimError::Calibration(
+            "no calibration truck was detected and matched".into(),
+        ));
+    }
+    Ok(Calibration {
+        format_version: FORMAT_VERSION,
+        site: site.name.clone(),
+        created: created.into(),
+        method,
+        lanes,
+    })
+}

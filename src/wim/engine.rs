@@ -1,0 +1,721 @@
+//! The streaming B-WIM engine: blocks in, vehicle records and rejected events out.
+//!
+//! [`WimEngine::push_block`] runs the stages of this room over every sample: zero-level tracking
+//! ([`super::offset`]), per-lane triggers over a sample ring ([`super::split`]); when an event
+//! closes it runs FAD axle detection ([`super::axles`]), speed ([`super::speed`]), strain Moses
+//! ([`super::weigh`]) and acceleration Moses ([`super::accel`]), and emits one
+//! [`WimOutput::Vehicle`] per vehicle (an event holding two vehicles separated by a long gap is
+//! split) or a [`WimOutput::Rejected`] with its reason. Deterministic; bad data gives flags or
+//! rejections, never a panic.
+
+use super::axles::{self, AxleParams};
+use super::calibrate::Calibration;
+use super::il::{InfluenceLine, lane_s, theoretical_strain};
+use super::offset::{NoiseTracker, ZeroTracker};
+use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
+use super::weigh::{self, MosesParams};
+use super::{WimError, accel, speed};
+use crate::config::{ChannelKind, Lane, Site, WimConfig};
+use crate::model::{
+    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags,
+    WeighResult,
+};
+
+/// What the engine emits.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WimOutput {
+    Vehicle {
+        record: Box<VehicleRecord>,
+        signals: Box<EventSignals>,
+    },
+    Rejected(RejectedEvent),
+}
+
+#[derive(Debug, Clone)]
+struct LaneState {
+    lane: Lane,
+    trigger: LaneTrigger,
+    noise: NoiseTracker,
+    weigh_idx: Vec<usize>,
+    fad_idx: [usize; 2],
+    /// Lane coordinate of the two FAD sensors, m.
+    fad_s: [f64; 2],
+    accel: Option<(usize, ChannelKind)>,
+    strain_il: InfluenceLine,
+    /// Theoretical strain line of the acceleration source channel (uncalibrated accel path).
+    single_il: Option<InfluenceLine>,
+    /// Calibrated acceleration line per unit v².
+    accel_il: Option<InfluenceLine>,
+    calibrated: bool,
+    chi2_sum: f64,
+    chi2_n: u64,
+    /// Last closed event range, for multiple presence across lanes.
+    last_event: Option<(u64, u64)>,
+}
+
+/// The B-WIM engine for one site.
+#[derive(Debug, Clone)]
+pub struct WimEngine {
+    site: Site,
+    cfg: WimConfig,
+    fs: f64,
+    lanes: Vec<LaneState>,
+    ring: SampleRing,
+    zero: ZeroTracker,
+    expected_seq: Option<u64>,
+    /// (global index, ns) of the latest block start.
+    anchor: (u64, i64),
+    temperature: Option<f64>,
+    trig: TriggerParams,
+    axle_p: AxleParams,
+    moses: MosesParams,
+    scratch: Vec<f64>,
+}
+
+impl WimEngine {
+    /// An engine for `site`, with influence lines from `calibration` where it has them.
+    pub fn new(site: &Site, calibration: Option<Calibration>) -> Result<Self, WimError> {
+        let cfg = site.wim.clone();
+        let fs = f64::from(site.sample_rate_hz);
+        let l = site.bridge.length_m();
+        let idx = |c: u16| site.channel_index(c).ok_or(WimError::UnknownChannel(c));
+        if let Some(cal) = &calibration {
+            cal.check_site(site)?;
+        }
+        let mut lanes = Vec::new();
+        for lane in &site.lanes {
+            let weigh_idx = lane
+                .weighing_channels
+                .iter()
+                .map(|c| idx(*c))
+                .collect::<Result<Vec<_>, _>>()?;
+            let fad_idx = [idx(lane.fad_channels[0])?, idx(lane.fad_channels[1])?];
+            let fad_s = [0, 1].map(|k| lane_s(lane.direction, l, site.channels[fad_idx[k]].x_m));
+            let accel = match cfg.accel_sources.iter().find(|a| a.lane == lane.id) {
+                Some(a) => {
+                    let ci = idx(a.channel)?;
+                    Some((ci, site.channels[ci].kind))
+                }
+                None => None,
+            };
+            let cal = calibration.as_ref().and_then(|c| c.lane(lane.id));
+            let strain_il = match cal {
+                Some(c) => c.strain.clone(),
+                None => theoretical_strain(site, lane.direction, &lane.weighing_channels, 0.01),
+            };
+            let single_il = accel
+                .filter(|(_, k)| *k == ChannelKind::Strain)
+                .map(|(ci, _)| {
+                    theoretical_strain(site, lane.direction, &[site.channels[ci].id], 0.01)
+                });
+            lanes.push(LaneState {
+                lane: lane.clone(),
+                trigger: LaneTrigger::default(),
+                noise: NoiseTracker::new(cfg.offset_time_constant_s, fs),
+                weigh_idx,
+                fad_idx,
+                fad_s,
+                accel,
+                strain_il,
+                single_il,
+                accel_il: cal.and_then(|c| c.acceleration.clone()),
+                calibrated: cal.is_some(),
+                chi2_sum: 0.0,
+                chi2_n: 0,
+                last_event: None,
+            });
+        }
+        let s = |t: f64| (t * fs).round().max(1.0) as u64;
+        let trig = TriggerParams {
+            release_ratio: cfg.release_ratio,
+            min_idle: s(cfg.min_idle_s),
+            pre: s(cfg.pre_margin_s),
+            post: s(cfg.post_margin_s).min(s(cfg.min_idle_s)),
+            max_len: s(cfg.max_event_s),
+        };
+        let odd = |x: f64| (x.round() as usize) | 1;
+        let axle_p = AxleParams {
+            short_window: odd(0.006 * fs),
+            long_window: odd(0.08 * fs),
+            heavy_ratio: 0.3,
+            light_ratio: 0.1,
+            k_sigma: 6.0,
+            dip: 0.7,
+            min_separation: cfg.min_axle_spacing_m * fs / 50.0,
+            lag_range: (1, (fs * 3.0) as usize),
+        };
+        let cap = (trig.max_len + trig.pre + trig.post) as usize + 2 * site.block_samples + 16;
+        Ok(Self {
+            ring: SampleRing::new(site.channels.len(), cap),
+            zero: ZeroTracker::new(site.channels.len(), cfg.offset_time_constant_s, fs),
+            moses: MosesParams {
+                condition_threshold: cfg.condition_threshold,
+                tikhonov_relative: cfg.tikhonov_relative,
+            },
+            site: site.clone(),
+            cfg,
+            fs,
+            lanes,
+            expected_seq: None,
+            anchor: (0, 0),
+            temperature: None,
+            trig,
+            axle_p,
+            scratch: Vec::new(),
+        })
+    }
+
+    fn time_ns(&self, idx: f64) -> i64 {
+        self.anchor.1 + ((idx - self.anchor.0 as f64) * NS_PER_S as f64 / self.fs).round() as i64
+    }
+
+    fn reject(
+        &self,
+        lane: Option<u8>,
+        start: u64,
+        end: u64,
+        reason: &str,
+        detail: String,
+    ) -> WimOutput {
+        tracing::debug!(?lane, reason, %detail, "event rejected");
+        WimOutput::Rejected(RejectedEvent {
+            start_ns: self.time_ns(start as f64),
+            end_ns: self.time_ns(end as f64),
+            lane,
+            reason: reason.into(),
+            detail,
+        })
+    }
+
+    /// Feed one block; returns every vehicle and rejected event that closed within it.
+    pub fn push_block(&mut self, block: &Block) -> Vec<WimOutput> {
+        let mut out = Vec::new();
+        let nch = self.site.channels.len();
+        let bad = |reason: &str, detail: String| {
+            WimOutput::Rejected(RejectedEvent {
+                start_ns: block.start_ns,
+                end_ns: block.start_ns + block.duration_ns(),
+                lane: None,
+                reason: reason.into(),
+                detail,
+            })
+        };
+        if block.sample_rate_hz != self.site.sample_rate_hz {
+            out.push(bad(
+                "bad_block",
+                WimError::SampleRate {
+                    expected: self.site.sample_rate_hz,
+                    got: block.sample_rate_hz,
+                }
+                .to_string(),
+            ));
+            return out;
+        }
+        if block.channels.len() != nch {
+            out.push(bad(
+                "bad_block",
+                WimError::ChannelCount {
+                    expected: nch,
+                    got: block.channels.len(),
+                }
+                .to_string(),
+            ));
+            return out;
+        }
+        if let Some((k, c)) = block
+            .channels
+            .iter()
+            .enumerate()
+            .find(|(k, c)| c.channel != self.site.channels[*k].id)
+        {
+            out.push(bad(
+                "unknown_channel",
+                format!(
+                    "block channel {} at position {k} is not site channel {}",
+                    c.channel, self.site.channels[k].id
+                ),
+            ));
+            return out;
+        }
+        let n = block.len();
+        if block
+            .channels
+            .iter()
+            .any(|c| c.samples.len() != n || c.valid.len() != n)
+        {
+            out.push(bad("bad_block", "channels of unequal length".into()));
+            return out;
+        }
+        if n == 0 {
+            return out;
+        }
+        // Gaps in seq: drop running events, restart the triggers (baselines survive).
+        if let Some(exp) = self.expected_seq
+            && block.seq != exp
+        {
+            let next = self.ring.next_index();
+            for k in 0..self.lanes.len() {
+                if let Some(s) = self.lanes[k].trigger.active_start(&self.trig) {
+                    let id = self.lanes[k].lane.id;
+                    out.push(self.reject(
+                        Some(id),
+                        s,
+                        next,
+                        "gap",
+                        format!("blocks lost: expected seq {exp}, got {}", block.seq),
+                    ));
+                }
+                self.lanes[k].trigger.reset();
+            }
+            self.ring.reset(next + 1);
+        }
+        self.expected_seq = Some(block.seq.wrapping_add(1));
+        self.anchor = (self.ring.next_index(), block.start_ns);
+        let fresh = matches!((block.temperature_c, block.temperature_age_s), (Some(t), Some(a)) if t.is_finite() && a <= self.site.temperature.max_age_s)
+            || matches!((block.temperature_c, block.temperature_age_s), (Some(t), None) if t.is_finite());
+        self.temperature = if fresh { block.temperature_c } else { None };
+
+        let sat = self.cfg.saturation_strain;
+        let ok = |x: f32, v: bool, kind: ChannelKind| {
+            v && x.is_finite() && (kind != ChannelKind::Strain || f64::from(x).abs() <= sat)
+        };
+        if !self.zero.started() {
+            let per: Vec<Vec<f64>> = block
+                .channels
+                .iter()
+                .enumerate()
+                .map(|(ci, c)| {
+                    let kind = self.site.channels[ci].kind;
+                    c.samples
+                        .iter()
+                        .zip(&c.valid)
+                        .filter(|(x, v)| ok(**x, **v, kind))
+                        .map(|(x, _)| f64::from(*x))
+                        .collect()
+                })
+                .collect();
+            self.zero.start(&per);
+            for ls in &mut self.lanes {
+                let sums: Vec<f64> = (0..n)
+                    .map(|i| {
+                        ls.weigh_idx
+                            .iter()
+                            .map(|&ci| {
+                                f64::from(block.channels[ci].samples[i]) - self.zero.baseline(ci)
+                            })
+                            .sum()
+                    })
+                    .collect();
+                ls.noise.start(&sums);
+            }
+        }
+        let kinds: Vec<ChannelKind> = self.site.channels.iter().map(|c| c.kind).collect();
+        for i in 0..n {
+            for (ci, c) in block.channels.iter().enumerate() {
+                let x = c.samples[i];
+                self.ring.push(ci, x, ok(x, c.valid[i], kinds[ci]));
+            }
+            let idx = self.ring.next_index();
+            self.ring.advance();
+            let mut any_active = false;
+            let mut closed = Vec::new();
+            for (k, ls) in self.lanes.iter_mut().enumerate() {
+                let mut sum = 0.0;
+                for &ci in &ls.weigh_idx {
+                    let c = &block.channels[ci];
+                    if ok(c.samples[i], c.valid[i], kinds[ci]) {
+                        sum += f64::from(c.samples[i]) - self.zero.baseline(ci);
+                    }
+                }
+                let sigma = ls.noise.variance().sqrt();
+                let on = self
+                    .cfg
+                    .trigger_on_strain
+                    .max(self.cfg.trigger_k_sigma * if sigma.is_finite() { sigma } else { 0.0 });
+                match ls.trigger.step(idx, sum, on, &self.trig) {
+                    TriggerEvent::None => {}
+                    e => closed.push((k, e)),
+                }
+                any_active |= ls.trigger.is_active();
+                self.scratch.push(sum);
+            }
+            if !any_active {
+                for (ci, c) in block.channels.iter().enumerate() {
+                    if ok(c.samples[i], c.valid[i], kinds[ci]) {
+                        self.zero.update(ci, f64::from(c.samples[i]));
+                    }
+                }
+                for (k, ls) in self.lanes.iter_mut().enumerate() {
+                    ls.noise.update(self.scratch[k]);
+                }
+            }
+            self.scratch.clear();
+            for (k, e) in closed {
+                match e {
+                    TriggerEvent::Closed { start, end } => {
+                        out.extend(self.process_event(k, start, end))
+                    }
+                    TriggerEvent::TooLong { start, end } => {
+                        let id = self.lanes[k].lane.id;
+                        out.push(self.reject(
+                            Some(id),
+                            start,
+                            end,
+                            "too_long",
+                            format!("event longer than {} s", self.cfg.max_event_s),
+                        ));
+                    }
+                    TriggerEvent::None => {}
+                }
+            }
+        }
+        out
+    }
+
+    /// End of stream: events still open are closed where the data ends.
+    pub fn flush(&mut self) -> Vec<WimOutput> {
+        let mut out = Vec::new();
+        let end = self.ring.next_index();
+        for k in 0..self.lanes.len() {
+            if let Some(start) = self.lanes[k].trigger.active_start(&self.trig) {
+                self.lanes[k].trigger.reset();
+                out.extend(self.process_event(k, start, end));
+            }
+        }
+        out
+    }
+
+    /// Weigh one closed event of lane `k` on global samples `[start, end)`.
+    fn process_event(&mut self, k: usize, start: u64, end: u64) -> Vec<WimOutput> {
+        let id = self.lanes[k].lane.id;
+        let start = start.max(self.ring.oldest());
+        if end <= start + 8 {
+            return vec![self.reject(
+                Some(id),
+                start,
+                end,
+                "too_short",
+                "event shorter than 8 samples".into(),
+            )];
+        }
+        // Multiple presence across lanes: another lane busy or recently busy during this event.
+        let other_busy = self.lanes.iter().enumerate().any(|(j, o)| {
+            j != k
+                && (o.trigger.active_start(&self.trig).is_some_and(|s| s < end)
+                    || o.last_event.is_some_and(|(s, e)| s < end && e > start))
+        });
+        self.lanes[k].last_event = Some((start, end));
+        match self.weigh(k, start, end, other_busy) {
+            Ok(v) => v,
+            Err((reason, detail)) => vec![self.reject(Some(id), start, end, reason, detail)],
+        }
+    }
+
+    fn weigh(
+        &mut self,
+        k: usize,
+        start: u64,
+        end: u64,
+        other_busy: bool,
+    ) -> Result<Vec<WimOutput>, (&'static str, String)> {
+        let ls = &self.lanes[k];
+        let fs = self.fs;
+        let len = (end - start) as usize;
+        let mut flags = WarningFlags::default();
+        let extract = |ci: usize| -> Result<(Vec<f64>, usize), (&'static str, String)> {
+            let raw = self
+                .ring
+                .extract(ci, start, end)
+                .ok_or(("lost_samples", "event no longer in the ring".to_string()))?;
+            let b = self.zero.baseline(ci);
+            let mut bad = 0;
+            let x = raw
+                .into_iter()
+                .map(|v| {
+                    if v.is_finite() {
+                        v - b
+                    } else {
+                        bad += 1;
+                        0.0
+                    }
+                })
+                .collect();
+            Ok((x, bad))
+        };
+        // Weighing channels: drop dead/flat ones, rescale the sum to the full count.
+        let mut chans = Vec::new();
+        let mut invalid = 0usize;
+        for &ci in &ls.weigh_idx {
+            let (x, bad) = extract(ci)?;
+            invalid += bad;
+            let range = x.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v))
+                - x.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+            chans.push((x, bad, range));
+        }
+        let max_range = chans.iter().map(|c| c.2).fold(0.0, f64::max);
+        let alive: Vec<&(Vec<f64>, usize, f64)> = chans
+            .iter()
+            .filter(|c| c.1 < len / 2 && c.2 > 0.02 * max_range)
+            .collect();
+        if alive.is_empty() {
+            return Err((
+                "dead_channel",
+                "every weighing channel of the lane is dead or flat".into(),
+            ));
+        }
+        if alive.len() < chans.len() {
+            flags.set(WarningFlags::DEAD_CHANNEL);
+        }
+        let scale = chans.len() as f64 / alive.len() as f64;
+        let sum: Vec<f64> = (0..len)
+            .map(|i| scale * alive.iter().map(|c| c.0[i]).sum::<f64>())
+            .collect();
+        let (fad1, b1) = extract(ls.fad_idx[0])?;
+        let (fad2, b2) = extract(ls.fad_idx[1])?;
+        invalid += b1 + b2;
+        if b1 > len / 5 || b2 > len / 5 {
+            return Err((
+                "invalid_samples",
+                format!("FAD channels hold {b1}/{b2} invalid samples of {len}"),
+            ));
+        }
+        let fad_range = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if fad_range(&fad1) < 1e-3 * fad_range(&sum) || fad_range(&fad2) < 1e-3 * fad_range(&sum) {
+            return Err((
+                "dead_channel",
+                "a FAD channel of the lane is dead or flat".into(),
+            ));
+        }
+        if invalid > 0 {
+            flags.set(WarningFlags::INVALID_SAMPLES);
+        }
+        // Axles and speed.
+        let f1 = axles::filtered(&fad1, &self.axle_p);
+        let f2 = axles::filtered(&fad2, &self.axle_p);
+        let times = axles::detect(&f1, &f2, self.trig.pre as usize, &self.axle_p);
+        if times.t1.is_empty() {
+            return Err(("no_axles", "no axle found on the FAD sensors".into()));
+        }
+        if times.uncertain {
+            flags.set(WarningFlags::AXLES_UNCERTAIN);
+        }
+        let dist = (ls.fad_s[1] - ls.fad_s[0]).abs();
+        let d_axle = speed::axle_delay(&times.t1, &times.t2)
+            .ok_or(("no_axles", "unmatched axles".to_string()))?;
+        let v_axle =
+            speed::from_lag(d_axle, dist, fs).ok_or(("bad_speed", format!("delay {d_axle}")))?;
+        let v_xc =
+            speed::xcorr_delay(&f1, &f2, times.lag).and_then(|l| speed::from_lag(l, dist, fs));
+        let v = v_axle;
+        if let Some(vx) = v_xc
+            && speed::mismatch(vx, v_axle) > self.cfg.speed_mismatch_ratio
+        {
+            flags.set(WarningFlags::SPEED_MISMATCH);
+        }
+        if !(0.5..80.0).contains(&v) {
+            return Err(("bad_speed", format!("speed {v:.2} m/s out of range")));
+        }
+        // Per-axle positions: mean of both sensors' timings, referred to FAD1.
+        let t_axle: Vec<f64> = times
+            .t1
+            .iter()
+            .zip(&times.t2)
+            .map(|(a, b)| 0.5 * (a + b) - 0.5 * d_axle)
+            .collect();
+        if other_busy {
+            flags.set(WarningFlags::MULTIPLE_PRESENCE);
+        }
+        // Split vehicles at gaps longer than max_axle_spacing.
+        let mut cuts = vec![0];
+        for j in 1..t_axle.len() {
+            if (t_axle[j] - t_axle[j - 1]) * v / fs > self.cfg.max_axle_spacing_m {
+                cuts.push(j);
+            }
+        }
+        cuts.push(t_axle.len());
+        let t0 = t_axle[0] - ls.fad_s[0] * fs / v; // sample where the first axle reaches s = 0
+        let offsets: Vec<f64> = t_axle.iter().map(|t| (t - t_axle[0]) * v / fs).collect();
+        let spacings: Vec<f64> = offsets.windows(2).map(|w| w[1] - w[0]).collect();
+        let groups = axles::groups(&spacings, self.cfg.group_spacing_m);
+        let s_first: Vec<f64> = (0..len).map(|i| (i as f64 - t0) * v / fs).collect();
+        // Weighing window: first axle 0.3 m before the bridge to last axle 0.3 m past it.
+        let l = self.site.bridge.length_m();
+        let last = *offsets.last().unwrap();
+        let i0 = s_first.iter().position(|s| *s >= -0.3).unwrap_or(0);
+        let i1 = s_first
+            .iter()
+            .rposition(|s| s - last <= l + 0.3)
+            .map_or(len, |i| i + 1);
+        if i1 <= i0 + offsets.len() + 2 {
+            return Err(("too_short", "vehicle not fully inside the event".into()));
+        }
+        let ls = &self.lanes[k];
+        let phi = weigh::design_matrix(|s| ls.strain_il.at(s), &s_first[i0..i1], &offsets);
+        let noise_var = ls.noise.variance() * scale * scale;
+        let fit = weigh::solve(&phi, &sum[i0..i1], &groups, noise_var, &self.moses)
+            .map_err(|e| ("weigh_failed", e.to_string()))?;
+        // Acceleration B-WIM.
+        let mut acc_signal = Vec::new();
+        let mut acc_fit_full = Vec::new();
+        let mut acc_result: Option<WeighResult> = None;
+        if let Some((ci, kind)) = ls.accel {
+            let (x, _) = extract(ci)?;
+            let a = if kind == ChannelKind::Strain {
+                accel::derive(&x, self.cfg.accel_sg_window, fs)
+            } else {
+                x
+            };
+            let phi_a = match (&ls.accel_il, &ls.single_il) {
+                (Some(il), _) => Some(accel::calibrated_design(il, &s_first, &offsets, v)),
+                (None, Some(sil)) => Some(accel::theoretical_design(
+                    sil,
+                    &s_first,
+                    &offsets,
+                    self.cfg.accel_sg_window,
+                    fs,
+                )),
+                _ => None,
+            };
+            if let Some(phi_a) = phi_a {
+                let rows = phi_a.rows(i0, i1 - i0).into_owned();
+                // Idle noise of the derived signal from the pre-trigger margin.
+                let m = (self.trig.pre as usize).min(a.len()).max(2);
+                let w = self.cfg.accel_sg_window;
+                let pre = &a[(w / 2).min(m - 1)..m];
+                let nv = if pre.len() > 2 {
+                    pre.iter().map(|x| x * x).sum::<f64>() / pre.len() as f64
+                } else {
+                    f64::NAN
+                };
+                if let Ok(f) = weigh::solve(&rows, &a[i0..i1], &groups, nv, &self.moses) {
+                    acc_fit_full = vec![0.0f32; len];
+                    for (i, y) in f.fit.iter().enumerate() {
+                        acc_fit_full[i0 + i] = *y as f32;
+                    }
+                    acc_result = Some(f.result);
+                }
+            }
+            acc_signal = a.iter().map(|x| *x as f32).collect();
+        }
+        // Flags on the strain result.
+        let r = &fit.result;
+        if r.regularisation > 0.0 {
+            flags.set(WarningFlags::REGULARISED);
+        }
+        if !self.lanes[k].calibrated {
+            flags.set(WarningFlags::UNCALIBRATED);
+        }
+        if self.temperature.is_none() {
+            flags.set(WarningFlags::MISSING_TEMPERATURE);
+        }
+        let ls = &mut self.lanes[k];
+        if r.reduced_chi2.is_finite() {
+            if ls.chi2_n >= 5
+                && r.reduced_chi2 > self.cfg.poor_fit_ratio * ls.chi2_sum / ls.chi2_n as f64
+            {
+                flags.set(WarningFlags::POOR_FIT);
+            } else {
+                ls.chi2_sum += r.reduced_chi2;
+                ls.chi2_n += 1;
+            }
+        }
+        let mut weighing_fit = vec![0.0f32; len];
+        for (i, y) in fit.fit.iter().enumerate() {
+            weighing_fit[i0 + i] = *y as f32;
+        }
+        let signals = EventSignals {
+            start_ns: self.time_ns(start as f64),
+            sample_rate_hz: self.site.sample_rate_hz,
+            weighing_sum: sum.iter().map(|x| *x as f32).collect(),
+            weighing_fit,
+            acceleration: acc_signal,
+            acceleration_fit: acc_fit_full,
+            fad: [
+                fad1.iter().map(|x| *x as f32).collect(),
+                fad2.iter().map(|x| *x as f32).collect(),
+            ],
+            axle_samples: times.t1.clone(),
+        };
+        let vehicles = cuts.len() - 1;
+        if vehicles > 1 {
+            flags.set(WarningFlags::MULTIPLE_PRESENCE);
+            flags.set(WarningFlags::SPLIT);
+        }
+        let mut out = Vec::new();
+        for c in cuts.windows(2) {
+            let (a, b) = (c[0], c[1]);
+            let sub = |w: &WeighResult| WeighResult {
+                axle_loads_n: w.axle_loads_n[a..b].to_vec(),
+                gvw_n: w.axle_loads_n[a..b].iter().sum(),
+                ..w.clone()
+            };
+            let strain = sub(r);
+            let acceleration = acc_result
+                .as_ref()
+                .filter(|w| w.axle_loads_n.len() == offsets.len())
+                .map(sub);
+            let mut f = flags;
+            if strain.axle_loads_n.iter().any(|w| *w < 0.0) {
+                f.set(WarningFlags::NEGATIVE_LOAD);
+            }
+            if strain.gvw_n > self.cfg.overload_gvw_n
+                || strain
+                    .axle_loads_n
+                    .iter()
+                    .any(|w| *w > self.cfg.overload_axle_n)
+            {
+                f.set(WarningFlags::OVERLOAD);
+            }
+            let g = &groups[a..b];
+            let record = VehicleRecord {
+                time_ns: self.time_ns(start as f64 + t0 + offsets[a] * fs / v),
+                lane: self.lanes[k].lane.id,
+                speed_mps: v,
+                spacings_m: spacings[a..b - 1].to_vec(),
+                class: axles::class_code(g),
+                temperature_c: self.temperature,
+                strain,
+                acceleration,
+                free_vibration_hz: None,
+                flags: f,
+                truth_id: None,
+            };
+            out.push(WimOutput::Vehicle {
+                record: Box::new(record),
+                signals: Box::new(signals.clone()),
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// Pairs of (record index, truth index) matched by lane and time, nearest first within
+/// `tolerance_ns`; each record and truth is used at most once.
+pub fn match_truth(
+    records: &[VehicleRecord],
+    truths: &[VehicleTruth],
+    tolerance_ns: i64,
+) -> Vec<(usize, usize)> {
+    let mut cands: Vec<(i64, usize, usize)> = Vec::new();
+    for (ri, r) in records.iter().enumerate() {
+        for (ti, t) in truths.iter().enumerate() {
+            let dt = (r.time_ns - t.arrival_ns).abs();
+            if r.lane == t.lane && dt <= tolerance_ns {
+                cands.push((dt, ri, ti));
+            }
+        }
+    }
+    cands.sort();
+    let mut ru = vec![false; records.len()];
+    let mut tu = vec![false; truths.len()];
+    let mut out = Vec::new();
+    for (_, ri, ti) in cands {
+        if !ru[ri] && !tu[ti] {
+            ru[ri] = true;
+            tu[ti] = true;
+            out.push((ri, ti));
+        }
+    }
+    out.sort();
+    out
+}

@@ -1,0 +1,159 @@
+//! Zero-level tracking: each channel's baseline while the bridge is empty.
+//!
+//! Strain gauges drift (temperature, creep of the glue), so SiWIM's first module keeps a running
+//! zero per channel and subtracts it. The baseline is an exponential moving average with time
+//! constant τ, updated only with samples taken while no lane has an event; it starts from the
+//! median of the first block (robust to a vehicle crossing it). The same idle samples give the
+//! noise variance of each lane's weighing sum, used by the trigger level and the reduced χ².
+
+/// Per-channel running baselines and per-signal idle noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZeroTracker {
+    alpha: f64,
+    baseline: Vec<f64>,
+    started: bool,
+}
+
+impl ZeroTracker {
+    /// `time_constant_s` at `sample_rate_hz`, for `channels` channels.
+    pub fn new(channels: usize, time_constant_s: f64, sample_rate_hz: f64) -> Self {
+        Self {
+            alpha: 1.0 / (time_constant_s * sample_rate_hz).max(1.0),
+            baseline: vec![0.0; channels],
+            started: false,
+        }
+    }
+
+    pub fn started(&self) -> bool {
+        self.started
+    }
+
+    /// Start every baseline at the median of the channel's valid samples.
+    pub fn start(&mut self, per_channel: &[Vec<f64>]) {
+        for (b, xs) in self.baseline.iter_mut().zip(per_channel) {
+            let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+            if !v.is_empty() {
+                v.sort_by(f64::total_cmp);
+                *b = v[v.len() / 2];
+            }
+        }
+        self.started = true;
+    }
+
+    /// Feed one idle sample of channel `ci`.
+    #[inline]
+    pub fn update(&mut self, ci: usize, x: f64) {
+        if x.is_finite() {
+            self.baseline[ci] += self.alpha * (x - self.baseline[ci]);
+        }
+    }
+
+    /// Baseline of channel `ci`.
+    #[inline]
+    pub fn baseline(&self, ci: usize) -> f64 {
+        self.baseline[ci]
+    }
+
+    pub fn reset(&mut self) {
+        self.started = false;
+    }
+}
+
+/// Running variance of an idle signal about its running mean (EMA of both), so a slowly
+/// recovering offset does not count as noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseTracker {
+    alpha: f64,
+    mean: f64,
+    var: f64,
+}
+
+impl NoiseTracker {
+    pub fn new(time_constant_s: f64, sample_rate_hz: f64) -> Self {
+        Self {
+            alpha: 1.0 / (time_constant_s * sample_rate_hz).max(1.0),
+            mean: 0.0,
+            var: f64::NAN,
+        }
+    }
+
+    /// Robust start: median and (1.4826·MAD)² of the samples.
+    pub fn start(&mut self, xs: &[f64]) {
+        let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return;
+        }
+        v.sort_by(f64::total_cmp);
+        let med = v[v.len() / 2];
+        let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+        d.sort_by(f64::total_cmp);
+        let s = 1.4826 * d[d.len() / 2];
+        self.mean = med;
+        self.var = s * s;
+    }
+
+    #[inline]
+    pub fn update(&mut self, x: f64) {
+        if x.is_finite() {
+            if self.var.is_nan() {
+                self.mean = x;
+                self.var = 0.0;
+            } else {
+                let d = x - self.mean;
+                self.mean += self.alpha * d;
+                self.var += self.alpha * (d * d - self.var);
+            }
+        }
+    }
+
+    /// Current variance (NaN before any sample).
+    pub fn variance(&self) -> f64 {
+        self.var
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn baseline_follows_a_step_with_the_ema_time_constant() {
+        // EMA after n samples of a unit step: 1 − (1 − α)^n; with τ·fs = 512 samples and n = 512,
+        // 1 − (1 − 1/512)^512 = 0.63252 (≈ 1 − 1/e).
+        let mut z = ZeroTracker::new(1, 1.0, 512.0);
+        z.start(&[vec![0.0; 10]]);
+        for _ in 0..512 {
+            z.update(0, 1.0);
+        }
+        let expected = 1.0 - (1.0 - 1.0 / 512.0f64).powi(512);
+        assert!((z.baseline(0) - expected).abs() < 1e-12);
+        assert!((expected - 0.632_52).abs() < 1e-4);
+    }
+
+    #[test]
+    fn start_uses_the_median_and_ignores_a_passing_vehicle() {
+        // 400 samples at 5 plus a 100-sample bump to 50: the median stays 5.
+        let mut xs = vec![5.0; 400];
+        xs.extend(vec![50.0; 100]);
+        let mut z = ZeroTracker::new(1, 1.0, 512.0);
+        z.start(&[xs]);
+        assert_eq!(z.baseline(0), 5.0);
+    }
+
+    #[test]
+    fn noise_start_recovers_gaussian_sigma() {
+        // MAD × 1.4826 estimates σ of Gaussian noise; 20 000 samples → within 3 %.
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(9);
+        let n = Normal::new(0.0, 2.0).unwrap();
+        let xs: Vec<f64> = (0..20_000).map(|_| n.sample(&mut rng)).collect();
+        let mut t = NoiseTracker::new(1.0, 512.0);
+        t.start(&xs);
+        assert!(
+            (t.variance().sqrt() - 2.0).abs() < 0.06,
+            "{}",
+            t.variance().sqrt()
+        );
+    }
+}

@@ -1,0 +1,229 @@
+//! Event splitting: trigger levels with hysteresis, a minimum idle time and margins, per lane.
+//!
+//! SiWIM cuts the continuous stream into events: an event starts when the lane's trigger signal
+//! (the offset-free sum of its weighing channels) rises above the trigger level, and ends once it
+//! has stayed below the lower release level for the minimum idle time; pre- and post-trigger
+//! margins are kept. Samples live in a ring that spans block boundaries, addressed by a global
+//! sample index, so an event can start in one block and end several blocks later.
+
+/// Trigger parameters in samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriggerParams {
+    pub release_ratio: f64,
+    pub min_idle: u64,
+    pub pre: u64,
+    pub post: u64,
+    pub max_len: u64,
+}
+
+/// What a trigger step reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TriggerEvent {
+    /// Nothing closed.
+    None,
+    /// An event closed: global sample range `[start, end)` including margins.
+    Closed { start: u64, end: u64 },
+    /// An event ran past `max_len` and was dropped.
+    TooLong { start: u64, end: u64 },
+}
+
+/// One lane's trigger state machine.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LaneTrigger {
+    /// `(first sample above the trigger level, last sample above the release level)`.
+    active: Option<(u64, u64)>,
+}
+
+impl LaneTrigger {
+    pub fn is_active(&self) -> bool {
+        self.active.is_some()
+    }
+
+    /// Start of the running event (with pre-margin), if any.
+    pub fn active_start(&self, p: &TriggerParams) -> Option<u64> {
+        self.active.map(|(s, _)| s.saturating_sub(p.pre))
+    }
+
+    pub fn reset(&mut self) {
+        self.active = None;
+    }
+
+    /// Feed sample `idx` of value `x` with trigger level `on` (> 0).
+    #[inline]
+    pub fn step(&mut self, idx: u64, x: f64, on: f64, p: &TriggerParams) -> TriggerEvent {
+        let off = on * p.release_ratio;
+        match self.active {
+            None => {
+                if x > on {
+                    self.active = Some((idx, idx));
+                }
+                TriggerEvent::None
+            }
+            Some((start, last)) => {
+                let last = if x > off { idx } else { last };
+                self.active = Some((start, last));
+                if idx - start > p.max_len {
+                    self.active = None;
+                    return TriggerEvent::TooLong {
+                        start: start.saturating_sub(p.pre),
+                        end: idx,
+                    };
+                }
+                if idx - last >= p.min_idle {
+                    self.active = None;
+                    return TriggerEvent::Closed {
+                        start: start.saturating_sub(p.pre),
+                        end: last + p.post + 1,
+                    };
+                }
+                TriggerEvent::None
+            }
+        }
+    }
+}
+
+/// A ring of the most recent samples of every channel, addressed by global sample index.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleRing {
+    cap: usize,
+    /// Next global index to be written.
+    next: u64,
+    data: Vec<Vec<f32>>,
+    valid: Vec<Vec<bool>>,
+}
+
+impl SampleRing {
+    pub fn new(channels: usize, cap: usize) -> Self {
+        Self {
+            cap,
+            next: 0,
+            data: vec![vec![0.0; cap]; channels],
+            valid: vec![vec![false; cap]; channels],
+        }
+    }
+
+    /// Global index of the next sample.
+    pub fn next_index(&self) -> u64 {
+        self.next
+    }
+
+    /// Oldest global index still held.
+    pub fn oldest(&self) -> u64 {
+        self.next.saturating_sub(self.cap as u64)
+    }
+
+    /// Append one sample of every channel.
+    #[inline]
+    pub fn push(&mut self, ci: usize, x: f32, ok: bool) {
+        let k = (self.next % self.cap as u64) as usize;
+        self.data[ci][k] = x;
+        self.valid[ci][k] = ok;
+    }
+
+    /// Advance after every channel's sample was pushed.
+    #[inline]
+    pub fn advance(&mut self) {
+        self.next += 1;
+    }
+
+    /// Samples `[start, end)` of channel `ci` (invalid ones as NaN), if still held.
+    pub fn extract(&self, ci: usize, start: u64, end: u64) -> Option<Vec<f64>> {
+        if start < self.oldest() || end > self.next || start >= end {
+            return None;
+        }
+        Some(
+            (start..end)
+                .map(|i| {
+                    let k = (i % self.cap as u64) as usize;
+                    if self.valid[ci][k] {
+                        f64::from(self.data[ci][k])
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// Forget everything and restart at global index `next`.
+    pub fn reset(&mut self, next: u64) {
+        self.next = next;
+        for v in &mut self.valid {
+            v.iter_mut().for_each(|b| *b = false);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: TriggerParams = TriggerParams {
+        release_ratio: 0.5,
+        min_idle: 10,
+        pre: 5,
+        post: 7,
+        max_len: 1000,
+    };
+
+    #[test]
+    fn hysteresis_keeps_one_event_through_a_dip_and_margins_are_added() {
+        // Signal: 0 until 100, 2.0 on 100..150, 0.7 (above release 0.5, below trigger 1) on
+        // 150..160, 2.0 on 160..200, then 0. One event: [100 − 5, 199 + 7 + 1) = [95, 207).
+        let mut t = LaneTrigger::default();
+        let mut events = vec![];
+        for i in 0..400u64 {
+            let x = match i {
+                100..150 | 160..200 => 2.0,
+                150..160 => 0.7,
+                _ => 0.0,
+            };
+            if let TriggerEvent::Closed { start, end } = t.step(i, x, 1.0, &P) {
+                events.push((start, end));
+            }
+        }
+        assert_eq!(events, vec![(95, 207)]);
+    }
+
+    #[test]
+    fn a_gap_longer_than_min_idle_splits_two_events() {
+        let mut t = LaneTrigger::default();
+        let mut n = 0;
+        for i in 0..400u64 {
+            let x = if (50..80).contains(&i) || (95..120).contains(&i) {
+                2.0
+            } else {
+                0.0
+            };
+            if matches!(t.step(i, x, 1.0, &P), TriggerEvent::Closed { .. }) {
+                n += 1;
+            }
+        }
+        assert_eq!(n, 2);
+    }
+
+    #[test]
+    fn too_long_events_are_reported() {
+        let mut t = LaneTrigger::default();
+        let p = TriggerParams { max_len: 50, ..P };
+        let r: Vec<_> = (0..100u64)
+            .map(|i| t.step(i, 2.0, 1.0, &p))
+            .filter(|e| *e != TriggerEvent::None)
+            .collect();
+        assert_eq!(r[0], TriggerEvent::TooLong { start: 0, end: 51 });
+    }
+
+    #[test]
+    fn ring_spans_wraparound_and_refuses_lost_samples() {
+        let mut r = SampleRing::new(1, 8);
+        for i in 0..20 {
+            r.push(0, i as f32, i != 15);
+            r.advance();
+        }
+        let x = r.extract(0, 13, 18).unwrap();
+        assert_eq!(x[0], 13.0);
+        assert!(x[2].is_nan());
+        assert_eq!(x[4], 17.0);
+        assert!(r.extract(0, 11, 14).is_none());
+    }
+}

@@ -1,0 +1,277 @@
+//! End-to-end tests of the engine on the synthetic source of [`super::testkit`].
+
+use super::cost323::{self, Criterion, Environment, TestPlan};
+use super::engine::{WimEngine, WimOutput, match_truth};
+use super::testkit::{self, SynthParams};
+use super::{Calibration, calibrate};
+use crate::config::Site;
+use crate::model::{NS_PER_S, VehicleRecord, VehicleTruth, WarningFlags};
+
+const T0: i64 = 1_400_000_000 * NS_PER_S;
+
+fn run(
+    site: &Site,
+    cal: Option<Calibration>,
+    blocks: &[crate::model::Block],
+) -> (Vec<VehicleRecord>, Vec<crate::model::RejectedEvent>) {
+    let mut e = WimEngine::new(site, cal).unwrap();
+    let mut out = Vec::new();
+    for b in blocks {
+        out.extend(e.push_block(b));
+    }
+    out.extend(e.flush());
+    let mut recs = Vec::new();
+    let mut rej = Vec::new();
+    for o in out {
+        match o {
+            WimOutput::Vehicle { record, .. } => recs.push(*record),
+            WimOutput::Rejected(r) => rej.push(r),
+        }
+    }
+    (recs, rej)
+}
+
+/// Mean transverse factor of the lane-1 weighing sensors in the synthetic deck: the factor by
+/// which the true weighing sum exceeds the theoretical (even-spread) line.
+fn lane1_factor(site: &Site, p: &SynthParams) -> f64 {
+    let lane = &site.lanes[0];
+    let taus: Vec<f64> = lane
+        .weighing_channels
+        .iter()
+        .map(|c| testkit::transverse(p, site.channel(*c).unwrap().y_m - lane.y_m))
+        .collect();
+    taus.iter().sum::<f64>() / taus.len() as f64
+}
+
+#[test]
+fn one_artic_truck_end_to_end_uncalibrated() {
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let truth = testkit::artic5(0, 1, T0 + NS_PER_S, 22.0);
+    let blocks = testkit::render(&site, &p, std::slice::from_ref(&truth), T0, 0, 4);
+    let (recs, rej) = run(&site, None, &blocks);
+    assert_eq!(recs.len(), 1, "{rej:?}");
+    let r = &recs[0];
+    assert_eq!(r.axle_count(), 5);
+    assert_eq!(r.class, "113");
+    // Speed within 0.5 % of 22 m/s, spacings within 2 % (truth 3.6, 5.8, 1.31, 1.31 m).
+    assert!((r.speed_mps - 22.0).abs() < 0.11, "{}", r.speed_mps);
+    for (a, b) in r.spacings_m.iter().zip(&truth.spacings_m) {
+        assert!((a - b).abs() / b < 0.02, "{:?}", r.spacings_m);
+    }
+    // Arrival time within 2 ms of the truth.
+    assert!(
+        (r.time_ns - truth.arrival_ns).abs() < 2_000_000,
+        "{}",
+        r.time_ns - truth.arrival_ns
+    );
+    // The theoretical line assumes an even spread; the synthetic deck's sum is larger by the mean
+    // transverse factor F, so GVW = F × truth within 1.5 %.
+    let f = lane1_factor(&site, &p);
+    let ratio = r.strain.gvw_n / truth.gvw_n;
+    assert!((ratio - f).abs() / f < 0.015, "ratio {ratio} vs F {f}");
+    assert!(r.flags.has(WarningFlags::UNCALIBRATED));
+    assert!(!r.flags.has(WarningFlags::MISSING_TEMPERATURE));
+    let acc = r.acceleration.as_ref().expect("acceleration result");
+    assert_eq!(acc.axle_loads_n.len(), 5);
+    // Acceleration GVW: the theoretical acceleration line is exact for quasi-static response up to
+    // the channel's transverse factor τ(W6).
+    let tau6 = testkit::transverse(&p, site.channel(6).unwrap().y_m - site.lanes[0].y_m);
+    assert!(
+        (acc.gvw_n / truth.gvw_n - tau6).abs() / tau6 < 0.05,
+        "{} vs τ6 {tau6}",
+        acc.gvw_n / truth.gvw_n
+    );
+}
+
+fn calibrated(site: &Site, seed: u64) -> Calibration {
+    // Ten calibration trucks (seed-000: ten 5-axle trucks), 3 s apart.
+    let p = SynthParams {
+        seed,
+        ..Default::default()
+    };
+    let trucks: Vec<VehicleTruth> = (0..10)
+        .map(|i| {
+            testkit::artic5(
+                i,
+                1,
+                T0 + (i as i64 * 3 + 1) * NS_PER_S,
+                20.0 + 0.5 * i as f64,
+            )
+        })
+        .collect();
+    let blocks = testkit::render(site, &p, &trucks, T0, 0, 32);
+    calibrate::calibrate(
+        site,
+        &blocks,
+        &trucks,
+        calibrate::CalibrationMethod::Matrix,
+        "2014-01-01T00:00:00Z",
+    )
+    .unwrap()
+}
+
+#[test]
+fn calibrated_traffic_meets_the_accuracy_targets() {
+    let site = Site::default_site();
+    let cal = calibrated(&site, 11);
+    assert_eq!(cal.lanes.len(), 1);
+    assert_eq!(cal.lanes[0].trucks, 10);
+    // Round trip through the versioned JSON file.
+    let cal = Calibration::from_json(&cal.to_json()).unwrap();
+    let truths = testkit::traffic(40, T0, 2.0, 7);
+    let p = SynthParams {
+        seed: 99,
+        ..Default::default()
+    };
+    let blocks = testkit::render(&site, &p, &truths, T0, 0, 82);
+    let (recs, rej) = run(&site, Some(cal), &blocks);
+    let pairs = match_truth(&recs, &truths, NS_PER_S / 5);
+    assert_eq!(pairs.len(), 40, "rejected: {rej:?}");
+    let mut gvw = Vec::new();
+    let mut ok_axles = 0;
+    let mut ok_speed = 0;
+    let mut ok_spacing = 0;
+    for (ri, ti) in &pairs {
+        let (r, t) = (&recs[*ri], &truths[*ti]);
+        assert!(!r.flags.has(WarningFlags::UNCALIBRATED));
+        if r.axle_count() == t.axle_loads_n.len() {
+            ok_axles += 1;
+        }
+        if ((r.speed_mps - t.speed_mps) / t.speed_mps).abs() < 0.01 {
+            ok_speed += 1;
+        }
+        if r.spacings_m.len() == t.spacings_m.len()
+            && r.spacings_m
+                .iter()
+                .zip(&t.spacings_m)
+                .all(|(a, b)| ((a - b) / b).abs() < 0.02)
+        {
+            ok_spacing += 1;
+        }
+        gvw.push(100.0 * (r.strain.gvw_n - t.gvw_n) / t.gvw_n);
+    }
+    // Targets of issue 3: ≥ 99 % axle counts (all 40 here), ≥ 95 % speed (1 %) and spacing (2 %).
+    assert_eq!(ok_axles, 40);
+    assert!(ok_speed >= 38, "{ok_speed}");
+    assert!(ok_spacing >= 38, "{ok_spacing}");
+    let c = cost323::classify(Criterion::GrossWeight, &gvw, TestPlan::RR2, Environment::I).unwrap();
+    assert_eq!(c.class.as_deref(), Some("A(5)"), "{c:?}");
+}
+
+#[test]
+fn bad_input_gets_flags_or_rejections_and_costs_no_other_vehicle() {
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let truths = vec![
+        testkit::artic5(0, 1, T0 + NS_PER_S, 22.0),
+        testkit::artic5(1, 1, T0 + 4 * NS_PER_S, 22.0),
+        testkit::artic5(2, 1, T0 + 8 * NS_PER_S, 22.0),
+    ];
+    let mut blocks = testkit::render(&site, &p, &truths, T0, 0, 10);
+    // Truck 0: NaN samples on W2 and a flat (dead) W1.
+    for i in 100..120 {
+        blocks[1].channels[1].samples[i] = f32::NAN;
+    }
+    // W1 dead (flat) for the whole recording.
+    for b in &mut blocks {
+        b.channels[0].samples.iter_mut().for_each(|x| *x = 1e-6);
+    }
+    // Block 6 lost while the bridge is empty (truck 2 arrives at 8 s): a gap in seq.
+    blocks.remove(6);
+    // No temperature for truck 2.
+    for b in &mut blocks[6..] {
+        b.temperature_c = None;
+    }
+    let (recs, rej) = run(&site, None, &blocks);
+    assert_eq!(
+        recs.len(),
+        3,
+        "{:?} {rej:?}",
+        recs.iter()
+            .map(|r| (r.time_ns - T0, r.axle_count()))
+            .collect::<Vec<_>>()
+    );
+    assert!(recs[0].flags.has(WarningFlags::INVALID_SAMPLES));
+    assert!(recs[0].flags.has(WarningFlags::DEAD_CHANNEL));
+    assert_eq!(recs[0].axle_count(), 5);
+    assert!(recs[2].flags.has(WarningFlags::MISSING_TEMPERATURE));
+    // Truck 1: no invalid samples and a fresh temperature, still 5 axles with W1 dead. (Lane 2's
+    // sensors also trigger on this truck — crosstalk — and that event is rejected `no_axles`; it
+    // currently also marks the lane-1 truck MULTIPLE_PRESENCE, a known weakness.)
+    assert!(
+        !recs[1].flags.has(WarningFlags::INVALID_SAMPLES)
+            && !recs[1].flags.has(WarningFlags::MISSING_TEMPERATURE)
+    );
+    assert!(
+        recs[1].flags.has(WarningFlags::DEAD_CHANNEL)
+            && recs[1].flags.has(WarningFlags::UNCALIBRATED)
+    );
+    assert_eq!(recs[1].axle_count(), 5);
+    assert!(
+        rej.iter()
+            .all(|r| r.lane == Some(2) && r.reason == "no_axles"),
+        "{rej:?}"
+    );
+    // Wrong channel count is rejected as a bad block.
+    let mut e = WimEngine::new(&site, None).unwrap();
+    let mut b = blocks[0].clone();
+    b.channels.pop();
+    assert!(matches!(&e.push_block(&b)[..], [WimOutput::Rejected(r)] if r.reason == "bad_block"));
+    // A quiet recording gives nothing at all.
+    let quiet = testkit::render(&site, &p, &[], T0, 0, 5);
+    let (recs, rej) = run(&site, None, &quiet);
+    assert!(recs.is_empty() && rej.is_empty());
+}
+
+#[test]
+fn a_gap_inside_an_event_rejects_it_with_reason_gap() {
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    // Truck on the bridge across the boundary of blocks 1 and 2; block 2 is lost.
+    let truths = vec![
+        testkit::artic5(0, 1, T0 + 1_800_000_000, 22.0),
+        testkit::artic5(1, 1, T0 + 5 * NS_PER_S, 22.0),
+    ];
+    let mut blocks = testkit::render(&site, &p, &truths, T0, 0, 8);
+    blocks.remove(2);
+    let (recs, rej) = run(&site, None, &blocks);
+    assert!(rej.iter().any(|r| r.reason == "gap"), "{rej:?}");
+    assert_eq!(recs.len(), 1);
+    assert_eq!(recs[0].axle_count(), 5);
+}
+
+#[test]
+fn two_vehicles_in_one_event_are_split() {
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    // 2-axle trucks at 30 m/s, 13 m from the first's rear axle to the second's front axle: the
+    // bridge is empty for (13 − 6)/30 = 0.23 s < the 0.25 s idle time, so one event.
+    let a = testkit::truck(
+        0,
+        crate::model::VehicleKind::Rigid2,
+        1,
+        T0 + NS_PER_S,
+        30.0,
+        &[6.0, 10.0],
+        &[4.5],
+    );
+    let gap_ns = ((4.5 + 13.0) / 30.0 * 1e9) as i64;
+    let b = testkit::truck(
+        1,
+        crate::model::VehicleKind::Rigid2,
+        1,
+        T0 + NS_PER_S + gap_ns,
+        30.0,
+        &[6.0, 10.0],
+        &[4.5],
+    );
+    let blocks = testkit::render(&site, &p, &[a.clone(), b.clone()], T0, 0, 4);
+    let (recs, rej) = run(&site, None, &blocks);
+    assert_eq!(recs.len(), 2, "{rej:?}");
+    for (r, t) in recs.iter().zip([&a, &b]) {
+        assert!(r.flags.has(WarningFlags::SPLIT) && r.flags.has(WarningFlags::MULTIPLE_PRESENCE));
+        assert_eq!(r.axle_count(), 2);
+        assert!((r.time_ns - t.arrival_ns).abs() < 3_000_000);
+    }
+}

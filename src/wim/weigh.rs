@@ -1,0 +1,281 @@
+//! Moses weighing: axle loads by least squares against an influence line.
+//!
+//! Moses (1979): the measured response R_i at scan i is modelled as Σ_j W_j·I(s_i − d_j), with
+//! s_i the lane coordinate of the first axle and d_j the distance of axle j behind it (seed-000
+//! Eq. 4). The loads minimise ‖Φ·W − R‖² with Φ_ij = I(s_i − d_j) (seed-000 Eqs. 5–6). Solved
+//! stably: Householder QR of Φ, then an SVD of the small triangular factor (never the normal
+//! equations), which also gives the 2-norm condition number. Closely spaced axles make Φ
+//! ill-conditioned; above a threshold the solve adds a Tikhonov penalty λ²·‖D·W‖² with D the first
+//! differences of consecutive axles of the same group, i.e. it regularises toward equal sharing
+//! within a group (axle-group totals stay free), λ = `tikhonov_relative`·σ_max(Φ).
+
+use super::WimError;
+use crate::model::WeighResult;
+use nalgebra::{DMatrix, DVector};
+
+/// Parameters of the Moses solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MosesParams {
+    /// Condition number above which Tikhonov regularisation is applied.
+    pub condition_threshold: f64,
+    /// λ relative to the largest singular value of Φ.
+    pub tikhonov_relative: f64,
+}
+
+impl Default for MosesParams {
+    fn default() -> Self {
+        Self {
+            condition_threshold: 30.0,
+            tikhonov_relative: 0.05,
+        }
+    }
+}
+
+/// A Moses solve with its fitted response.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MosesFit {
+    pub result: WeighResult,
+    /// Φ·W, one value per scan.
+    pub fit: Vec<f64>,
+}
+
+/// Φ_ij = I(s_i − d_j): `first_axle_s[i]` is the lane coordinate of the first axle at scan i.
+pub fn design_matrix(
+    il: impl Fn(f64) -> f64,
+    first_axle_s: &[f64],
+    offsets_m: &[f64],
+) -> DMatrix<f64> {
+    DMatrix::from_fn(first_axle_s.len(), offsets_m.len(), |i, j| {
+        il(first_axle_s[i] - offsets_m[j])
+    })
+}
+
+/// Least squares min ‖A·x − b‖ by QR then SVD of R. Returns x, cond(A), σ_max(A).
+fn lstsq(a: DMatrix<f64>, b: &DVector<f64>) -> Result<(DVector<f64>, f64, f64), WimError> {
+    let n = a.ncols();
+    let qr = a.qr();
+    let mut qtb = b.clone();
+    qr.q_tr_mul(&mut qtb);
+    let r = qr.r();
+    let svd = r.svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    if smax.is_nan() || smax <= 0.0 || !smax.is_finite() {
+        return Err(WimError::Numerical("influence-line matrix is zero".into()));
+    }
+    let rhs = qtb.rows(0, n).into_owned();
+    let x = svd
+        .solve(&rhs, smax * 1e-13)
+        .map_err(|e| WimError::Numerical(e.to_string()))?;
+    let cond = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
+    Ok((x, cond, smax))
+}
+
+/// Solve the Moses problem for design matrix `phi` and response `r`.
+///
+/// `groups[j]` is the axle-group index of axle j (equal for axles of one group); `noise_var` is
+/// the variance of one scan of `r` while the bridge is empty (for the reduced χ²).
+pub fn solve(
+    phi: &DMatrix<f64>,
+    r: &[f64],
+    groups: &[usize],
+    noise_var: f64,
+    p: &MosesParams,
+) -> Result<MosesFit, WimError> {
+    let (ns, na) = phi.shape();
+    if na == 0 {
+        return Err(WimError::NoAxles);
+    }
+    if ns < na + 2 || r.len() != ns {
+        return Err(WimError::TooFewSamples {
+            needed: na + 2,
+            got: ns.min(r.len()),
+        });
+    }
+    if r.iter().any(|v| !v.is_finite()) {
+        return Err(WimError::Numerical(
+            "response holds non-finite values".into(),
+        ));
+    }
+    let b = DVector::from_column_slice(r);
+    let (mut w, cond, smax) = lstsq(phi.clone(), &b)?;
+    let mut lambda = 0.0;
+    if cond > p.condition_threshold && na > 1 {
+        // Penalty rows: consecutive axles of one group; when there is no group, all consecutive.
+        let mut pairs: Vec<usize> = (0..na - 1)
+            .filter(|&j| groups.get(j) == groups.get(j + 1))
+            .collect();
+        if pairs.is_empty() {
+            pairs = (0..na - 1).collect();
+        }
+        lambda = p.tikhonov_relative * smax;
+        let mut a = DMatrix::zeros(ns + pairs.len(), na);
+        a.view_mut((0, 0), (ns, na)).copy_from(phi);
+        for (k, &j) in pairs.iter().enumerate() {
+            a[(ns + k, j)] = lambda;
+            a[(ns + k, j + 1)] = -lambda;
+        }
+        let mut bb = DVector::zeros(ns + pairs.len());
+        bb.rows_mut(0, ns).copy_from(&b);
+        w = lstsq(a, &bb)?.0;
+    }
+    let fit = phi * &w;
+    let rss: f64 = fit.iter().zip(r).map(|(f, m)| (m - f) * (m - f)).sum();
+    let dof = (ns - na) as f64;
+    let reduced_chi2 = if noise_var > 0.0 {
+        rss / dof / noise_var
+    } else {
+        f64::NAN
+    };
+    let axle_loads_n: Vec<f64> = w.iter().copied().collect();
+    Ok(MosesFit {
+        result: WeighResult {
+            gvw_n: axle_loads_n.iter().sum(),
+            axle_loads_n,
+            reduced_chi2,
+            condition_number: cond,
+            regularisation: lambda,
+        },
+        fit: fit.iter().copied().collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wim::il::ss_moment;
+
+    /// Triangle line of a 6 m simply supported span at mid-span, unit-free.
+    fn tri(s: f64) -> f64 {
+        ss_moment(3.0, s, 6.0)
+    }
+
+    fn scans(v: f64, fs: f64, len_s: f64) -> Vec<f64> {
+        (0..(len_s * fs) as usize)
+            .map(|i| -0.5 + v * i as f64 / fs)
+            .collect()
+    }
+
+    #[test]
+    fn recovers_exact_loads_without_noise() {
+        // A response built from known loads must give those loads back to round-off.
+        let s = scans(20.0, 512.0, 1.2);
+        let d = [0.0, 3.6, 9.4, 10.71, 12.02];
+        let w = [60e3, 100e3, 70e3, 72e3, 75e3];
+        let phi = design_matrix(tri, &s, &d);
+        let r: Vec<f64> = (0..s.len())
+            .map(|i| (0..5).map(|j| phi[(i, j)] * w[j]).sum())
+            .collect();
+        let p = MosesParams {
+            condition_threshold: 1e9,
+            ..Default::default()
+        };
+        let fit = solve(&phi, &r, &[0, 1, 2, 2, 2], 1.0, &p).unwrap();
+        for (a, b) in fit.result.axle_loads_n.iter().zip(w) {
+            assert!((a - b).abs() / b < 1e-9, "{a} vs {b}");
+        }
+        assert!(fit.result.reduced_chi2 < 1e-12);
+    }
+
+    #[test]
+    fn two_axle_solution_matches_hand_normal_equations() {
+        // seed-000 Eq. 6 written out for 2 axles, solved by Cramer's rule as the reference.
+        let s = scans(15.0, 256.0, 1.0);
+        let d = [0.0, 4.0];
+        let phi = design_matrix(tri, &s, &d);
+        let r: Vec<f64> = (0..s.len())
+            .map(|i| 9.0 * phi[(i, 0)] + 11.0 * phi[(i, 1)] + 0.01 * ((i * 7919) % 13) as f64)
+            .collect();
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..s.len() {
+            let (p1, p2) = (phi[(i, 0)], phi[(i, 1)]);
+            a11 += p1 * p1;
+            a12 += p1 * p2;
+            a22 += p2 * p2;
+            b1 += r[i] * p1;
+            b2 += r[i] * p2;
+        }
+        let det = a11 * a22 - a12 * a12;
+        let w1 = (b1 * a22 - b2 * a12) / det;
+        let w2 = (a11 * b2 - a12 * b1) / det;
+        let fit = solve(&phi, &r, &[0, 1], 1.0, &MosesParams::default()).unwrap();
+        assert!((fit.result.axle_loads_n[0] - w1).abs() < 1e-9 * w1.abs());
+        assert!((fit.result.axle_loads_n[1] - w2).abs() < 1e-9 * w2.abs());
+        assert_eq!(fit.result.regularisation, 0.0);
+    }
+
+    #[test]
+    fn reduced_chi2_is_one_for_pure_noise_of_known_variance() {
+        // Residuals of white noise of variance σ² give χ²_red ≈ 1 (± a few /√dof).
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(3);
+        let n = Normal::new(0.0, 0.5).unwrap();
+        let s = scans(20.0, 512.0, 4.0);
+        let d = [0.0, 4.0];
+        let phi = design_matrix(tri, &s, &d);
+        let r: Vec<f64> = (0..s.len())
+            .map(|i| 10.0 * phi[(i, 0)] + 10.0 * phi[(i, 1)] + n.sample(&mut rng))
+            .collect();
+        let fit = solve(&phi, &r, &[0, 1], 0.25, &MosesParams::default()).unwrap();
+        // dof ≈ 2046: the std of χ²_red is √(2/dof) ≈ 0.031; allow 4σ.
+        assert!(
+            (fit.result.reduced_chi2 - 1.0).abs() < 0.13,
+            "{}",
+            fit.result.reduced_chi2
+        );
+    }
+
+    #[test]
+    fn close_tandem_is_regularised_toward_equal_sharing_and_keeps_group_total() {
+        // Two axles 0.3 m apart on a 6 m span: nearly collinear columns (cond(Φ) ≈ 12; a 1.3 m
+        // tandem gives far less, so on this short span the default threshold of 30 is rarely hit).
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(5);
+        let n = Normal::new(0.0, 0.02).unwrap();
+        let s = scans(20.0, 512.0, 0.8);
+        let d = [0.0, 0.3];
+        let phi = design_matrix(tri, &s, &d);
+        let r: Vec<f64> = (0..s.len())
+            .map(|i| 8.0 * phi[(i, 0)] + 8.0 * phi[(i, 1)] + n.sample(&mut rng))
+            .collect();
+        let p = MosesParams {
+            condition_threshold: 5.0,
+            ..Default::default()
+        };
+        let fit = solve(&phi, &r, &[0, 0], 0.0004, &p).unwrap();
+        assert!(
+            fit.result.condition_number > 5.0,
+            "cond {}",
+            fit.result.condition_number
+        );
+        assert!(fit.result.regularisation > 0.0);
+        let w = &fit.result.axle_loads_n;
+        // Group total within 0.5 % of 16 (true sum), each axle within 3 % of 8.
+        assert!((w[0] + w[1] - 16.0).abs() < 0.08, "{w:?}");
+        assert!(
+            (w[0] - 8.0).abs() < 0.24 && (w[1] - 8.0).abs() < 0.24,
+            "{w:?}"
+        );
+    }
+
+    #[test]
+    fn bad_input_is_an_error_not_a_panic() {
+        let phi = DMatrix::<f64>::zeros(10, 2);
+        assert!(solve(&phi, &[0.0; 10], &[0, 1], 1.0, &MosesParams::default()).is_err());
+        let phi = DMatrix::<f64>::from_element(3, 2, 1.0);
+        assert!(matches!(
+            solve(&phi, &[0.0; 3], &[0, 1], 1.0, &MosesParams::default()),
+            Err(WimError::TooFewSamples { .. })
+        ));
+        let phi = DMatrix::<f64>::from_fn(10, 1, |i, _| i as f64);
+        let mut r = vec![1.0; 10];
+        r[3] = f64::NAN;
+        assert!(solve(&phi, &r, &[0], 1.0, &MosesParams::default()).is_err());
+    }
+}
