@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the `wim` room: the whole per-event path for a 5-axle truck.
 //!
-//! One iteration feeds a fresh engine the two 1 s blocks that hold one articulated 5-axle truck
-//! (zero tracking and triggers on all 16 channels × 1024 samples, then for the event: FAD axle
+//! One iteration feeds a fresh engine three 1 s blocks (an idle one, then one articulated 5-axle truck)
+//! (zero tracking and triggers on all 16 channels × 1536 samples, then for the event: FAD axle
 //! detection, speed, strain Moses and acceleration Moses). Events per second = 1 / time per
 //! iteration. Target (issue 3): ≥ 2,000 events/s on one core.
 
@@ -15,8 +15,8 @@ use std::hint::black_box;
 fn per_event(c: &mut Criterion) {
     let site = Site::default_site();
     let t0 = 1_400_000_000 * NS_PER_S;
-    let truth = testkit::artic5(0, 1, t0 + 300_000_000, 22.0);
-    let blocks = testkit::render(&site, &SynthParams::default(), &[truth], t0, 0, 2);
+    let truth = testkit::artic5(0, 1, t0 + 1_200_000_000, 22.0);
+    let blocks = testkit::render(&site, &SynthParams::default(), &[truth], t0, 0, 3);
     let engine = WimEngine::new(&site, None).expect("engine");
     let mut g = c.benchmark_group("wim");
     g.throughput(Throughput::Elements(1));
