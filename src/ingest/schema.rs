@@ -65,7 +65,7 @@ pub fn site() -> Value {
         "$schema": DIALECT,
         "$id": "bridgewatch.Site",
         "title": "Site",
-        "description": "The validated site (bridge, lanes, channels, temperature sensor, simulator settings) in SI units, published once at the start of a recording.",
+        "description": "The validated site (bridge, lanes, channels, temperature sensor, simulator, B-WIM and monitor settings) in SI units, published once at the start of a recording.",
         "type": "object",
         "properties": {
             "name": {"type": "string"},
@@ -75,7 +75,9 @@ pub fn site() -> Value {
             "lanes": {"type": "array", "items": {"type": "object"}},
             "channels": {"type": "array", "items": {"type": "object"}},
             "temperature": {"type": "object"},
-            "simulator": {"type": "object"}
+            "simulator": {"type": "object"},
+            "wim": {"type": "object"},
+            "monitor": {"type": "object"}
         },
         "required": ["name", "sample_rate_hz", "block_samples", "bridge", "lanes", "channels", "temperature"]
     })
