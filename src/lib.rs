@@ -10,6 +10,6 @@ pub mod config;
 pub mod ingest;
 pub mod model;
 pub mod monitor;
-pub mod wim;
 pub mod signal;
 pub mod vbi;
+pub mod wim;

@@ -26,7 +26,11 @@ impl ChannelSamples {
     /// A channel whose samples are all valid.
     pub fn all_valid(channel: u16, samples: Vec<f32>) -> Self {
         let valid = vec![true; samples.len()];
-        Self { channel, samples, valid }
+        Self {
+            channel,
+            samples,
+            valid,
+        }
     }
 }
 

@@ -11,7 +11,11 @@ pub const EXIT_CONFIG: u8 = 2;
 pub const EXIT_RUNTIME: u8 = 1;
 
 #[derive(Debug, Parser)]
-#[command(name = "bridgewatch", version, about = "Bridge weigh-in-motion and damage monitoring")]
+#[command(
+    name = "bridgewatch",
+    version,
+    about = "Bridge weigh-in-motion and damage monitoring"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -59,7 +63,9 @@ pub fn parse_duration_s(s: &str) -> Result<f64, String> {
         .find(|c: char| !(c.is_ascii_digit() || c == '.'))
         .unwrap_or(s.len());
     let (num, unit) = s.split_at(split);
-    let v: f64 = num.parse().map_err(|_| format!("'{s}' is not a duration like 2h, 90s, 7d"))?;
+    let v: f64 = num
+        .parse()
+        .map_err(|_| format!("'{s}' is not a duration like 2h, 90s, 7d"))?;
     let f = match unit.trim() {
         "" | "s" => 1.0,
         "ms" => 1e-3,
@@ -68,7 +74,11 @@ pub fn parse_duration_s(s: &str) -> Result<f64, String> {
         "d" => 86400.0,
         "w" => 7.0 * 86400.0,
         "y" => 365.0 * 86400.0,
-        u => return Err(format!("unknown duration unit '{u}' in '{s}' (use s, min, h, d, w, y)")),
+        u => {
+            return Err(format!(
+                "unknown duration unit '{u}' in '{s}' (use s, min, h, d, w, y)"
+            ));
+        }
     };
     Ok(v * f)
 }

@@ -19,6 +19,8 @@ pub struct SiteFile {
     pub temperature: TemperatureSection,
     #[serde(default)]
     pub simulator: SimulatorConfig,
+    #[serde(default)]
+    pub monitor: super::MonitorConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -158,9 +160,16 @@ impl SiteFile {
                 format!("must be a power of two (as in SiWIM, e.g. 512), got {rate}"),
             );
         }
-        let block_s = p.positive("site.block_length", &self.site.block_length, Dimension::Time);
+        let block_s = p.positive(
+            "site.block_length",
+            &self.site.block_length,
+            Dimension::Time,
+        );
         let block_samples = (block_s * f64::from(rate)).round();
-        if block_s.is_finite() && rate > 0 && (block_samples < 1.0 || (block_samples - block_s * f64::from(rate)).abs() > 1e-9) {
+        if block_s.is_finite()
+            && rate > 0
+            && (block_samples < 1.0 || (block_samples - block_s * f64::from(rate)).abs() > 1e-9)
+        {
             p.push("site.block_length", "must be a whole number of samples");
         }
 
@@ -179,10 +188,22 @@ impl SiteFile {
         if b.elements_per_span < 2 {
             p.push("bridge.elements_per_span", "must be at least 2");
         }
-        let e = p.positive("bridge.youngs_modulus", &b.youngs_modulus, Dimension::Pressure);
-        let t_ref = p.si("bridge.reference_temperature", &b.reference_temperature, Dimension::Temperature);
+        let e = p.positive(
+            "bridge.youngs_modulus",
+            &b.youngs_modulus,
+            Dimension::Pressure,
+        );
+        let t_ref = p.si(
+            "bridge.reference_temperature",
+            &b.reference_temperature,
+            Dimension::Temperature,
+        );
         let k_t = match &b.modulus_temperature_coefficient {
-            Some(q) => p.si("bridge.modulus_temperature_coefficient", q, Dimension::PerKelvin),
+            Some(q) => p.si(
+                "bridge.modulus_temperature_coefficient",
+                q,
+                Dimension::PerKelvin,
+            ),
             None => 0.0,
         };
         if k_t.abs() > 0.05 {
@@ -191,23 +212,52 @@ impl SiteFile {
                 format!("{k_t} per °C is implausible (|k_T| must be below 0.05, i.e. 5 %/°C)"),
             );
         }
-        let i = p.positive("bridge.second_moment", &b.second_moment, Dimension::SecondMoment);
-        let mu = p.positive("bridge.mass_per_length", &b.mass_per_length, Dimension::MassPerLength);
-        let c = p.positive("bridge.neutral_axis_depth", &b.neutral_axis_depth, Dimension::Length);
+        let i = p.positive(
+            "bridge.second_moment",
+            &b.second_moment,
+            Dimension::SecondMoment,
+        );
+        let mu = p.positive(
+            "bridge.mass_per_length",
+            &b.mass_per_length,
+            Dimension::MassPerLength,
+        );
+        let c = p.positive(
+            "bridge.neutral_axis_depth",
+            &b.neutral_axis_depth,
+            Dimension::Length,
+        );
         if !(0.0..0.5).contains(&b.damping_ratio) {
-            p.push("bridge.damping_ratio", format!("must be in [0, 0.5), got {}", b.damping_ratio));
+            p.push(
+                "bridge.damping_ratio",
+                format!("must be in [0, 0.5), got {}", b.damping_ratio),
+            );
         }
         let [m1, m2] = b.damping_modes;
         if m1 == 0 || m2 == 0 || m1 == m2 {
-            p.push("bridge.damping_modes", "must be two different modes numbered from 1");
+            p.push(
+                "bridge.damping_modes",
+                "must be two different modes numbered from 1",
+            );
         }
         let springs = match &b.end_rotational_stiffness {
             Some([a, z]) => {
-                let a = p.si("bridge.end_rotational_stiffness[0]", a, Dimension::RotationalStiffness);
-                let z = p.si("bridge.end_rotational_stiffness[1]", z, Dimension::RotationalStiffness);
+                let a = p.si(
+                    "bridge.end_rotational_stiffness[0]",
+                    a,
+                    Dimension::RotationalStiffness,
+                );
+                let z = p.si(
+                    "bridge.end_rotational_stiffness[1]",
+                    z,
+                    Dimension::RotationalStiffness,
+                );
                 for (k, v) in [a, z].iter().enumerate() {
                     if *v < 0.0 {
-                        p.push(&format!("bridge.end_rotational_stiffness[{k}]"), "must not be negative");
+                        p.push(
+                            &format!("bridge.end_rotational_stiffness[{k}]"),
+                            "must not be negative",
+                        );
                     }
                 }
                 [a, z]
@@ -229,15 +279,24 @@ impl SiteFile {
             let x = p.si(&format!("{path}.x"), &ch.x, Dimension::Length);
             let y = p.si(&format!("{path}.y"), &ch.y, Dimension::Length);
             if x.is_finite() && length.is_finite() && !(0.0..=length).contains(&x) {
-                p.push(&format!("{path}.x"), format!("sensor off the bridge: x = {x} m is outside 0..{length} m"));
+                p.push(
+                    &format!("{path}.x"),
+                    format!("sensor off the bridge: x = {x} m is outside 0..{length} m"),
+                );
             }
             if y.is_finite() && width_m.is_finite() && !(0.0..=width_m).contains(&y) {
-                p.push(&format!("{path}.y"), format!("sensor off the bridge: y = {y} m is outside 0..{width_m} m"));
+                p.push(
+                    &format!("{path}.y"),
+                    format!("sensor off the bridge: y = {y} m is outside 0..{width_m} m"),
+                );
             }
             let scale = match channel_units(ch.kind).to_si(1.0, &ch.units) {
                 Ok(s) => s,
                 Err(e) => {
-                    p.push(&format!("{path}.units"), format!("bad units for a {:?} channel: {e}", ch.kind));
+                    p.push(
+                        &format!("{path}.units"),
+                        format!("bad units for a {:?} channel: {e}", ch.kind),
+                    );
                     f64::NAN
                 }
             };
@@ -247,10 +306,16 @@ impl SiteFile {
                 p.push(&format!("{path}.lane"), format!("unknown lane {l}"));
             }
             if ch.role != ChannelRole::Monitor && ch.lane.is_none() {
-                p.push(&format!("{path}.lane"), format!("a {:?} channel needs a lane", ch.role));
+                p.push(
+                    &format!("{path}.lane"),
+                    format!("a {:?} channel needs a lane", ch.role),
+                );
             }
             if ch.role == ChannelRole::Fad && ch.kind != ChannelKind::Strain {
-                p.push(&format!("{path}.kind"), "FAD channels must be strain channels");
+                p.push(
+                    &format!("{path}.kind"),
+                    "FAD channels must be strain channels",
+                );
             }
             channels.push(Channel {
                 id: ch.id,
@@ -280,7 +345,10 @@ impl SiteFile {
             }
             let y = p.si(&format!("{path}.y"), &l.y, Dimension::Length);
             if y.is_finite() && width_m.is_finite() && !(0.0..=width_m).contains(&y) {
-                p.push(&format!("{path}.y"), format!("lane off the bridge: y = {y} m is outside 0..{width_m} m"));
+                p.push(
+                    &format!("{path}.y"),
+                    format!("lane off the bridge: y = {y} m is outside 0..{width_m} m"),
+                );
             }
             let mine = |role| {
                 channels
@@ -293,14 +361,20 @@ impl SiteFile {
             }
             let mut fad: Vec<&Channel> = mine(ChannelRole::Fad).collect();
             if fad.len() != 2 {
-                p.push(&path, format!("needs exactly two FAD channels, found {}", fad.len()));
+                p.push(
+                    &path,
+                    format!("needs exactly two FAD channels, found {}", fad.len()),
+                );
             }
             fad.sort_by(|a, b| a.x_m.total_cmp(&b.x_m));
             if l.direction == Direction::Decreasing {
                 fad.reverse();
             }
             if fad.len() == 2 && (fad[0].x_m - fad[1].x_m).abs() < 0.1 {
-                p.push(&path, "the two FAD channels must be at least 0.1 m apart along the bridge");
+                p.push(
+                    &path,
+                    "the two FAD channels must be at least 0.1 m apart along the bridge",
+                );
             }
             lanes.push(Lane {
                 id: l.id,
@@ -308,20 +382,29 @@ impl SiteFile {
                 y_m: y,
                 direction: l.direction,
                 weighing_channels: weighing,
-                fad_channels: [fad.first().map_or(0, |c| c.id), fad.get(1).map_or(0, |c| c.id)],
+                fad_channels: [
+                    fad.first().map_or(0, |c| c.id),
+                    fad.get(1).map_or(0, |c| c.id),
+                ],
             });
         }
 
         // temperature
         let t = &self.temperature;
         if self.channels.iter().any(|c| c.id == t.sensor) {
-            p.push("temperature.sensor", format!("sensor {} clashes with a strain channel id", t.sensor));
+            p.push(
+                "temperature.sensor",
+                format!("sensor {} clashes with a strain channel id", t.sensor),
+            );
         }
         let max_age = p.positive("temperature.max_age", &t.max_age, Dimension::Time);
 
         // simulator
         for msg in self.simulator.validate(&channels) {
             p.push("simulator", msg);
+        }
+        for msg in self.monitor.validate() {
+            p.push("monitor", msg);
         }
 
         if !p.0.is_empty() {
@@ -353,6 +436,7 @@ impl SiteFile {
                 max_age_s: max_age,
             },
             simulator: self.simulator.clone(),
+            monitor: self.monitor.clone(),
         })
     }
 }

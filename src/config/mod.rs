@@ -7,12 +7,14 @@
 //! and what is wrong, and all problems are reported at once.
 
 pub mod file;
+pub mod monitor;
 pub mod quantity;
 pub mod simulator;
 
 use std::path::Path;
 
 pub use file::SiteFile;
+pub use monitor::MonitorConfig;
 pub use simulator::SimulatorConfig;
 
 /// A configuration error: every problem found, each with the field it is about.
@@ -102,7 +104,8 @@ impl Bridge {
     /// Young's modulus at deck temperature `t_c`, Pa.
     pub fn modulus_at(&self, t_c: f64) -> f64 {
         self.youngs_modulus_pa
-            * (1.0 + self.modulus_temperature_coefficient_per_c * (t_c - self.reference_temperature_c))
+            * (1.0
+                + self.modulus_temperature_coefficient_per_c * (t_c - self.reference_temperature_c))
     }
 }
 
@@ -160,6 +163,8 @@ pub struct Site {
     pub temperature: TemperatureSensor,
     /// The simulator's settings (defaults when the file has no `[simulator]` section).
     pub simulator: SimulatorConfig,
+    /// The damage indicators and alarm rules (defaults when the file has no `[monitor]` section).
+    pub monitor: MonitorConfig,
 }
 
 impl Site {

@@ -35,7 +35,9 @@ impl Dimension {
         match self {
             Dimension::Length => &[("m", 1.0), ("mm", 1e-3), ("cm", 1e-2), ("km", 1e3)],
             Dimension::Pressure => &[("Pa", 1.0), ("kPa", 1e3), ("MPa", 1e6), ("GPa", 1e9)],
-            Dimension::SecondMoment => &[("m^4", 1.0), ("m4", 1.0), ("mm^4", 1e-12), ("cm^4", 1e-8)],
+            Dimension::SecondMoment => {
+                &[("m^4", 1.0), ("m4", 1.0), ("mm^4", 1e-12), ("cm^4", 1e-8)]
+            }
             Dimension::MassPerLength => &[("kg/m", 1.0), ("t/m", 1e3)],
             Dimension::Mass => &[("kg", 1.0), ("t", 1e3)],
             Dimension::Force => &[("N", 1.0), ("kN", 1e3), ("MN", 1e6)],
@@ -44,7 +46,12 @@ impl Dimension {
             Dimension::Frequency => &[("Hz", 1.0), ("kHz", 1e3)],
             Dimension::Temperature => &[("C", 1.0), ("°C", 1.0), ("degC", 1.0)],
             Dimension::Stiffness => &[("N/m", 1.0), ("kN/m", 1e3), ("MN/m", 1e6)],
-            Dimension::RotationalStiffness => &[("N*m/rad", 1.0), ("Nm/rad", 1.0), ("kNm/rad", 1e3), ("MNm/rad", 1e6)],
+            Dimension::RotationalStiffness => &[
+                ("N*m/rad", 1.0),
+                ("Nm/rad", 1.0),
+                ("kNm/rad", 1e3),
+                ("MNm/rad", 1e6),
+            ],
             Dimension::Damping => &[("N*s/m", 1.0), ("Ns/m", 1.0), ("kNs/m", 1e3)],
             Dimension::PerKelvin => &[("1/C", 1.0), ("1/K", 1.0), ("%/C", 1e-2), ("%/K", 1e-2)],
             Dimension::Strain => &[("strain", 1.0), ("microstrain", 1e-6), ("ue", 1e-6)],
@@ -108,7 +115,9 @@ impl Quantity {
                 let s = s.trim();
                 let split = s
                     .char_indices()
-                    .find(|(_, c)| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E')))
+                    .find(|(_, c)| {
+                        !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E'))
+                    })
                     .map(|(i, _)| i)
                     .unwrap_or(s.len());
                 // 'e' may start a unit name only if no digit follows it; handle "5 e" poorly-formed
@@ -161,7 +170,9 @@ mod tests {
         let q = Quantity::WithUnit("35 m".into());
         let e = q.si(Dimension::Pressure).unwrap_err();
         assert!(e.contains("'m'") && e.contains("GPa"), "{e}");
-        let e = Quantity::WithUnit("abc Pa".into()).si(Dimension::Pressure).unwrap_err();
+        let e = Quantity::WithUnit("abc Pa".into())
+            .si(Dimension::Pressure)
+            .unwrap_err();
         assert!(e.contains("not a number"), "{e}");
     }
 }

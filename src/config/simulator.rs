@@ -39,7 +39,10 @@ impl SimulatorConfig {
         let mut out = Vec::new();
         let i = &self.integration;
         if i.substeps == 0 || i.substeps > 64 {
-            out.push(format!("integration.substeps must be 1..=64, got {}", i.substeps));
+            out.push(format!(
+                "integration.substeps must be 1..=64, got {}",
+                i.substeps
+            ));
         }
         if i.scheme == Scheme::WilsonTheta && !(1.37..=2.0).contains(&i.wilson_theta) {
             out.push(format!(
@@ -52,17 +55,28 @@ impl SimulatorConfig {
             out.push(format!("road.approach_m must be ≥ 0, got {}", r.approach_m));
         }
         if !(r.tyre_patch_m >= 0.0) {
-            out.push(format!("road.tyre_patch_m must be ≥ 0, got {}", r.tyre_patch_m));
+            out.push(format!(
+                "road.tyre_patch_m must be ≥ 0, got {}",
+                r.tyre_patch_m
+            ));
         }
         if let RoadProfileConfig::Iso8608 { class, .. } = &r.profile
-            && !matches!(class.as_str(), "A" | "B" | "C" | "D" | "E" | "F" | "G" | "H")
+            && !matches!(
+                class.as_str(),
+                "A" | "B" | "C" | "D" | "E" | "F" | "G" | "H"
+            )
         {
-            out.push(format!("road.profile.class must be one of A..H, got '{class}'"));
+            out.push(format!(
+                "road.profile.class must be one of A..H, got '{class}'"
+            ));
         }
         let s = &self.sensors;
         for (name, v) in [
             ("sensors.strain_noise_std", s.strain_noise_std),
-            ("sensors.acceleration_noise_std_mps2", s.acceleration_noise_std_mps2),
+            (
+                "sensors.acceleration_noise_std_mps2",
+                s.acceleration_noise_std_mps2,
+            ),
             ("sensors.deflection_noise_std_m", s.deflection_noise_std_m),
             ("sensors.drift_std", s.drift_std),
         ] {
@@ -71,11 +85,17 @@ impl SimulatorConfig {
             }
         }
         if !(s.fad_kernel_width_m > 0.0) {
-            out.push(format!("sensors.fad_kernel_width_m must be > 0, got {}", s.fad_kernel_width_m));
+            out.push(format!(
+                "sensors.fad_kernel_width_m must be > 0, got {}",
+                s.fad_kernel_width_m
+            ));
         }
         for (k, d) in self.damage.iter().enumerate() {
             if !(0.0..1.0).contains(&d.loss) {
-                out.push(format!("damage[{k}].loss must be in [0, 1), got {}", d.loss));
+                out.push(format!(
+                    "damage[{k}].loss must be in [0, 1), got {}",
+                    d.loss
+                ));
             }
         }
         out
@@ -140,7 +160,10 @@ pub struct RoadConfig {
 impl Default for RoadConfig {
     fn default() -> Self {
         Self {
-            profile: RoadProfileConfig::Iso8608 { class: "A".into(), seed: 1 },
+            profile: RoadProfileConfig::Iso8608 {
+                class: "A".into(),
+                seed: 1,
+            },
             approach_m: 100.0,
             tyre_patch_m: 0.24,
         }
@@ -215,14 +238,26 @@ impl Default for TrafficConfig {
             vehicles_per_day: 1090.0,
             lane_shares: vec![0.8, 0.2],
             hourly_profile: vec![
-                0.3, 0.25, 0.25, 0.3, 0.5, 0.9, 1.3, 1.5, 1.5, 1.45, 1.4, 1.4, 1.35, 1.4, 1.4, 1.35,
-                1.3, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.35,
+                0.3, 0.25, 0.25, 0.3, 0.5, 0.9, 1.3, 1.5, 1.5, 1.45, 1.4, 1.4, 1.35, 1.4, 1.4,
+                1.35, 1.3, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.35,
             ],
             class_mix: vec![
-                ClassShare { class: "11".into(), share: 0.25 },
-                ClassShare { class: "12".into(), share: 0.12 },
-                ClassShare { class: "22".into(), share: 0.08 },
-                ClassShare { class: "113".into(), share: 0.55 },
+                ClassShare {
+                    class: "11".into(),
+                    share: 0.25,
+                },
+                ClassShare {
+                    class: "12".into(),
+                    share: 0.12,
+                },
+                ClassShare {
+                    class: "22".into(),
+                    share: 0.08,
+                },
+                ClassShare {
+                    class: "113".into(),
+                    share: 0.55,
+                },
             ],
             speed_mean_mps: 24.3,
             speed_std_mps: 1.6,

@@ -41,17 +41,29 @@ fn modulus_follows_temperature() {
 fn sensor_off_the_bridge_is_named() {
     let t = default_text().replacen("x = \"3.0 m\"", "x = \"7.5 m\"", 1);
     let p = problems(&t);
-    assert!(p.iter().any(|m| m.contains("id 1") && m.contains("sensor off the bridge")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("id 1") && m.contains("sensor off the bridge")),
+        "{p:?}"
+    );
 }
 
 #[test]
 fn bad_units_are_named() {
     let t = default_text().replacen("units = \"microstrain\"", "units = \"volts\"", 1);
     let p = problems(&t);
-    assert!(p.iter().any(|m| m.contains("id 1") && m.contains("bad units") && m.contains("volts")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("id 1") && m.contains("bad units") && m.contains("volts")),
+        "{p:?}"
+    );
     let t = default_text().replace("youngs_modulus = \"35 GPa\"", "youngs_modulus = \"35 m\"");
     let p = problems(&t);
-    assert!(p.iter().any(|m| m.contains("bridge.youngs_modulus") && m.contains("'m'")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("bridge.youngs_modulus") && m.contains("'m'")),
+        "{p:?}"
+    );
 }
 
 #[test]
@@ -59,7 +71,11 @@ fn unknown_lane_and_missing_fad_are_named() {
     let t = default_text().replacen("lane = 1\nx = \"1.5 m\"", "lane = 3\nx = \"1.5 m\"", 1);
     let p = problems(&t);
     assert!(p.iter().any(|m| m.contains("unknown lane 3")), "{p:?}");
-    assert!(p.iter().any(|m| m.contains("exactly two FAD channels, found 1")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("exactly two FAD channels, found 1")),
+        "{p:?}"
+    );
 }
 
 #[test]
@@ -73,7 +89,9 @@ fn non_power_of_two_rate_is_rejected() {
 fn unknown_field_is_a_parse_error_naming_it() {
     let t = default_text().replace("[bridge]\n", "[bridge]\nyoungs_modulos = 1\n");
     match Site::from_toml(&t, "x.toml") {
-        Err(ConfigError::Parse { message, .. }) => assert!(message.contains("youngs_modulos"), "{message}"),
+        Err(ConfigError::Parse { message, .. }) => {
+            assert!(message.contains("youngs_modulos"), "{message}")
+        }
         other => panic!("{other:?}"),
     }
 }

@@ -15,7 +15,9 @@ pub struct DamageSchedule {
 
 impl DamageSchedule {
     pub fn new(scenarios: &[DamageScenario]) -> Self {
-        Self { scenarios: scenarios.to_vec() }
+        Self {
+            scenarios: scenarios.to_vec(),
+        }
     }
 
     /// Fraction of scenario `d`'s loss that is in effect at `t_s`.
@@ -66,7 +68,14 @@ mod tests {
     use super::*;
 
     fn scen(kind: DamageKind, start: f64, ramp: f64, loss: f64) -> DamageScenario {
-        DamageScenario { kind, start_s: start, ramp_s: ramp, loss, x_start_m: 2.8, x_end_m: 3.2 }
+        DamageScenario {
+            kind,
+            start_s: start,
+            ramp_s: ramp,
+            loss,
+            x_start_m: 2.8,
+            x_end_m: 3.2,
+        }
     }
 
     #[test]

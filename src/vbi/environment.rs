@@ -26,7 +26,8 @@ impl Environment {
         let hour = (t_s / 3600.0).rem_euclid(24.0);
         let c = &self.cfg;
         c.annual_mean_c
-            + c.annual_amplitude_c * (std::f64::consts::TAU * (day_of_year - c.warmest_day) / 365.25).cos()
+            + c.annual_amplitude_c
+                * (std::f64::consts::TAU * (day_of_year - c.warmest_day) / 365.25).cos()
             + c.daily_amplitude_c * (std::f64::consts::TAU * (hour - c.warmest_hour) / 24.0).cos()
     }
 }

@@ -20,7 +20,11 @@ impl RoadProfile {
     pub fn smooth(x0_m: f64, length_m: f64) -> Self {
         let dx = 0.01;
         let n = (length_m / dx).ceil() as usize + 1;
-        Self { x0_m, dx_m: dx, elevation_m: vec![0.0; n] }
+        Self {
+            x0_m,
+            dx_m: dx,
+            elevation_m: vec![0.0; n],
+        }
     }
 
     /// Elevation at `x_m`, m (linear interpolation, 0 outside the profile).
@@ -31,7 +35,11 @@ impl RoadProfile {
         }
         let i = u.floor() as usize;
         if i + 1 >= self.elevation_m.len() {
-            return if i + 1 == self.elevation_m.len() { self.elevation_m[i] } else { 0.0 };
+            return if i + 1 == self.elevation_m.len() {
+                self.elevation_m[i]
+            } else {
+                0.0
+            };
         }
         let f = u - i as f64;
         self.elevation_m[i] * (1.0 - f) + self.elevation_m[i + 1] * f

@@ -1,0 +1,568 @@
+//! The statistics under the indicators: a numerically stable rolling mean/variance, a growing
+//! (baseline) accumulator, the distribution functions the significance tests need (regularised
+//! incomplete beta → F and Student t; the normal), and least-squares line fitting.
+//!
+//! Written from the textbook definitions (Welford 1962; the Lentz continued fraction for the
+//! incomplete beta as in Numerical Recipes §6.4) so the crate needs no statistics dependency.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+/// Mean, sample standard deviation and count of a set of values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub n: usize,
+    pub mean: f64,
+    /// Sample (n − 1) standard deviation; 0 when n < 2.
+    pub std: f64,
+}
+
+/// Welford's running mean and sum of squared deviations; exact merge-free add.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Welford {
+    pub n: usize,
+    pub mean: f64,
+    /// Σ (x − mean)².
+    pub m2: f64,
+}
+
+impl Welford {
+    pub fn add(&mut self, x: f64) {
+        self.n += 1;
+        let d = x - self.mean;
+        self.mean += d / self.n as f64;
+        self.m2 += d * (x - self.mean);
+    }
+
+    /// The inverse update: remove a value that was added before.
+    pub fn remove(&mut self, x: f64) {
+        if self.n <= 1 {
+            *self = Self::default();
+            return;
+        }
+        let n = self.n as f64;
+        let mean_old = (n * self.mean - x) / (n - 1.0);
+        self.m2 -= (x - self.mean) * (x - mean_old);
+        self.m2 = self.m2.max(0.0);
+        self.mean = mean_old;
+        self.n -= 1;
+    }
+
+    pub fn variance(&self) -> f64 {
+        if self.n < 2 {
+            0.0
+        } else {
+            self.m2 / (self.n - 1) as f64
+        }
+    }
+
+    pub fn summary(&self) -> Summary {
+        Summary {
+            n: self.n,
+            mean: self.mean,
+            std: self.variance().sqrt(),
+        }
+    }
+
+    /// Two-pass mean and M2 of `values` (the exact recompute).
+    pub fn from_values<'a>(values: impl Iterator<Item = &'a f64> + Clone) -> Self {
+        let mut n = 0usize;
+        let mut sum = 0.0;
+        for v in values.clone() {
+            n += 1;
+            sum += v;
+        }
+        if n == 0 {
+            return Self::default();
+        }
+        let mean = sum / n as f64;
+        // Second pass with the compensation term of Chan–Golub–LeVeque.
+        let (mut ss, mut s) = (0.0, 0.0);
+        for v in values {
+            let d = v - mean;
+            ss += d * d;
+            s += d;
+        }
+        Self {
+            n,
+            mean: mean + s / n as f64,
+            m2: (ss - s * s / n as f64).max(0.0),
+        }
+    }
+}
+
+/// The last `capacity` values with their running mean and variance.
+///
+/// Adds and removes with Welford's updates (O(1)), and recomputes exactly (two-pass) once per
+/// `capacity` updates so rounding cannot accumulate over a year of vehicles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RollingWindow {
+    capacity: usize,
+    values: VecDeque<f64>,
+    /// Temperature of each value, °C (for the bin's mean temperature).
+    temps: VecDeque<f64>,
+    acc: Welford,
+    temp_sum: f64,
+    since_recompute: usize,
+}
+
+impl RollingWindow {
+    pub fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Self {
+            capacity,
+            values: VecDeque::with_capacity(capacity),
+            temps: VecDeque::with_capacity(capacity),
+            acc: Welford::default(),
+            temp_sum: 0.0,
+            since_recompute: 0,
+        }
+    }
+
+    pub fn push(&mut self, x: f64, temp_c: f64) {
+        if self.values.len() == self.capacity
+            && let (Some(old), Some(old_t)) = (self.values.pop_front(), self.temps.pop_front())
+        {
+            self.acc.remove(old);
+            self.temp_sum -= old_t;
+        }
+        self.values.push_back(x);
+        self.temps.push_back(temp_c);
+        self.acc.add(x);
+        self.temp_sum += temp_c;
+        self.since_recompute += 1;
+        if self.since_recompute >= self.capacity {
+            self.acc = Welford::from_values(self.values.iter());
+            self.temp_sum = self.temps.iter().sum();
+            self.since_recompute = 0;
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    pub fn summary(&self) -> Summary {
+        self.acc.summary()
+    }
+
+    /// Mean temperature of the values in the window, °C.
+    pub fn mean_temperature_c(&self) -> Option<f64> {
+        (!self.temps.is_empty()).then(|| self.temp_sum / self.temps.len() as f64)
+    }
+
+    pub fn values(&self) -> impl Iterator<Item = &f64> + Clone {
+        self.values.iter()
+    }
+}
+
+/// ln Γ(x) for x > 0 (Lanczos, g = 7, n = 9; relative error < 1e-15).
+pub fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        // Reflection.
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (i, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// Continued fraction of the incomplete beta (modified Lentz).
+fn beta_cf(a: f64, b: f64, x: f64) -> f64 {
+    const TINY: f64 = 1e-300;
+    let (qab, qap, qam) = (a + b, a + 1.0, a - 1.0);
+    let mut c = 1.0;
+    let mut d = 1.0 - qab * x / qap;
+    if d.abs() < TINY {
+        d = TINY;
+    }
+    d = 1.0 / d;
+    let mut h = d;
+    for m in 1..=1000 {
+        let m = m as f64;
+        let m2 = 2.0 * m;
+        let aa = m * (b - m) * x / ((qam + m2) * (a + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < TINY {
+            d = TINY;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < TINY {
+            c = TINY;
+        }
+        d = 1.0 / d;
+        h *= d * c;
+        let aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < TINY {
+            d = TINY;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < TINY {
+            c = TINY;
+        }
+        d = 1.0 / d;
+        let del = d * c;
+        h *= del;
+        if (del - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    h
+}
+
+/// The regularised incomplete beta I_x(a, b), a, b > 0, x ∈ [0, 1].
+pub fn inc_beta(a: f64, b: f64, x: f64) -> f64 {
+    if !(a > 0.0 && b > 0.0) || x.is_nan() {
+        return f64::NAN;
+    }
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    let ln_front = ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln();
+    let front = ln_front.exp();
+    if x < (a + 1.0) / (a + b + 2.0) {
+        front * beta_cf(a, b, x) / a
+    } else {
+        1.0 - front * beta_cf(b, a, 1.0 - x) / b
+    }
+}
+
+/// CDF of the F distribution with (d1, d2) degrees of freedom at f ≥ 0.
+pub fn f_cdf(f: f64, d1: f64, d2: f64) -> f64 {
+    if f <= 0.0 {
+        return 0.0;
+    }
+    inc_beta(d1 / 2.0, d2 / 2.0, d1 * f / (d1 * f + d2))
+}
+
+/// Upper tail P(F ≥ f) of the F distribution, computed without cancellation.
+pub fn f_sf(f: f64, d1: f64, d2: f64) -> f64 {
+    if f <= 0.0 {
+        return 1.0;
+    }
+    inc_beta(d2 / 2.0, d1 / 2.0, d2 / (d1 * f + d2))
+}
+
+/// The p-quantile of the F distribution (bisection on the CDF in log space; |ΔCDF| < 1e-12).
+pub fn f_quantile(p: f64, d1: f64, d2: f64) -> f64 {
+    if !(p > 0.0 && p < 1.0) {
+        return f64::NAN;
+    }
+    let (mut lo, mut hi) = (-30.0_f64, 30.0_f64); // ln f
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if f_cdf(mid.exp(), d1, d2) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-12 {
+            break;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
+}
+
+/// Two-sided p-value P(|T| ≥ |t|) of Student's t with `dof` degrees of freedom.
+pub fn t_two_sided_p(t: f64, dof: f64) -> f64 {
+    if !t.is_finite() {
+        return if t.is_nan() { f64::NAN } else { 0.0 };
+    }
+    inc_beta(dof / 2.0, 0.5, dof / (dof + t * t))
+}
+
+/// Result of the F-test of a current variance against a baseline variance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VarianceTest {
+    /// s_cur² / s_base².
+    pub f_statistic: f64,
+    /// One-sided p-value of an increase: P(F ≥ f | equal variances).
+    pub p_increase: f64,
+    /// Two-sided p-value: 2·min(P(F ≤ f), P(F ≥ f)).
+    pub p_two_sided: f64,
+    /// 95 % confidence interval of the std ratio σ_cur/σ_base.
+    pub std_ratio_ci95: [f64; 2],
+}
+
+/// F-test of `cur` against `base` (both need n ≥ 2 and a positive baseline variance).
+pub fn variance_test(cur: &Summary, base: &Summary) -> Option<VarianceTest> {
+    if cur.n < 2 || base.n < 2 || !(base.std > 0.0) {
+        return None;
+    }
+    let (d1, d2) = ((cur.n - 1) as f64, (base.n - 1) as f64);
+    let f = (cur.std / base.std).powi(2);
+    let upper = f_sf(f, d1, d2);
+    let lower = f_cdf(f, d1, d2);
+    // Var ratio CI: [f / F_{0.975}(d1,d2), f / F_{0.025}(d1,d2)].
+    let q_hi = f_quantile(0.975, d1, d2);
+    let q_lo = f_quantile(0.025, d1, d2);
+    Some(VarianceTest {
+        f_statistic: f,
+        p_increase: upper,
+        p_two_sided: (2.0 * upper.min(lower)).min(1.0),
+        std_ratio_ci95: [(f / q_hi).sqrt(), (f / q_lo).sqrt()],
+    })
+}
+
+/// Welch's t-test of the difference of two means.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanTest {
+    pub t_statistic: f64,
+    /// Welch–Satterthwaite degrees of freedom.
+    pub dof: f64,
+    /// Two-sided p-value.
+    pub p_two_sided: f64,
+}
+
+/// Welch's t-test of `cur.mean` against `base.mean`.
+pub fn mean_test(cur: &Summary, base: &Summary) -> Option<MeanTest> {
+    if cur.n < 2 || base.n < 2 {
+        return None;
+    }
+    let vc = cur.std * cur.std / cur.n as f64;
+    let vb = base.std * base.std / base.n as f64;
+    let se2 = vc + vb;
+    if !(se2 > 0.0) {
+        return None;
+    }
+    let t = (cur.mean - base.mean) / se2.sqrt();
+    let dof = se2 * se2
+        / (vc * vc / (cur.n - 1) as f64 + vb * vb / (base.n - 1) as f64).max(f64::MIN_POSITIVE);
+    Some(MeanTest {
+        t_statistic: t,
+        dof,
+        p_two_sided: t_two_sided_p(t, dof),
+    })
+}
+
+/// An ordinary least-squares line y = intercept + slope·x.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LineFit {
+    pub slope: f64,
+    pub intercept: f64,
+    /// Coefficient of determination (1 − SS_res/SS_tot); 1 when every y is equal.
+    pub r_squared: f64,
+    /// Points used.
+    pub n: usize,
+}
+
+/// Least-squares line through `points` (x, y); needs two distinct x.
+pub fn fit_line(points: &[(f64, f64)]) -> Option<LineFit> {
+    let n = points.len();
+    if n < 2 {
+        return None;
+    }
+    let nf = n as f64;
+    let mx = points.iter().map(|p| p.0).sum::<f64>() / nf;
+    let my = points.iter().map(|p| p.1).sum::<f64>() / nf;
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let syy: f64 = points.iter().map(|p| (p.1 - my).powi(2)).sum();
+    if !(sxx > 0.0) {
+        return None;
+    }
+    let slope = sxy / sxx;
+    let intercept = my - slope * mx;
+    let r_squared = if syy > 0.0 {
+        sxy * sxy / (sxx * syy)
+    } else {
+        1.0
+    };
+    Some(LineFit {
+        slope,
+        intercept,
+        r_squared,
+        n,
+    })
+}
+
+/// The `q`-quantile (0 ≤ q ≤ 1) of sorted values, linear interpolation between order statistics
+/// (Hyndman–Fan type 7, the default of R and NumPy).
+pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let h = (sorted.len() - 1) as f64 * q.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(sorted.len() - 1);
+    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    #[test]
+    fn rolling_matches_two_pass_on_the_same_window() {
+        // Reference: the textbook two-pass mean and (n − 1) variance of the last 50 values.
+        let mut rng = StdRng::seed_from_u64(7);
+        let mut w = RollingWindow::new(50);
+        let mut all = Vec::new();
+        for i in 0..537 {
+            let x: f64 = 1000.0 + 30.0 * rng.random::<f64>() + (i as f64 * 0.1).sin();
+            w.push(x, 20.0);
+            all.push(x);
+            let tail = &all[all.len().saturating_sub(50)..];
+            let m = tail.iter().sum::<f64>() / tail.len() as f64;
+            let s = w.summary();
+            assert_eq!(s.n, tail.len());
+            assert!((s.mean - m).abs() < 1e-9, "mean at {i}");
+            if tail.len() > 1 {
+                let v = tail.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (tail.len() - 1) as f64;
+                assert!((s.std - v.sqrt()).abs() < 1e-9 * v.sqrt(), "std at {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn welford_is_stable_near_1e5_with_small_spread() {
+        // Values 1e5 + {0.001·k}: exact std of 0..n−1 scaled by 1e-3 is
+        // 1e-3·sqrt(n(n+1)/12) for n = 200 → 1e-3·sqrt(3350) = 0.057879184...
+        // The naive Σx² − n·x̄² formula loses every digit here (1e10 · 2^-52 ≈ 2e-6 ≫ the
+        // needed relative 1e-9); the rolling Welford keeps 1e-7 relative over 10 000 updates.
+        let mut w = RollingWindow::new(200);
+        for _rep in 0..50 {
+            for k in 0..200 {
+                w.push(1e5 + 1e-3 * k as f64, 20.0);
+            }
+        }
+        let expected = 1e-3 * (200.0_f64 * 201.0 / 12.0).sqrt();
+        let s = w.summary();
+        assert!(
+            (s.std - expected).abs() < 1e-7 * expected,
+            "{} vs {expected}",
+            s.std
+        );
+        // Mid-cycle (no recompute just happened): the window is still a permutation of the
+        // same 200 values, so the std must not move.
+        for k in 0..37 {
+            w.push(1e5 + 1e-3 * k as f64, 20.0);
+        }
+        let s = w.summary();
+        assert!(
+            (s.std - expected).abs() < 1e-7 * expected,
+            "{} vs {expected}",
+            s.std
+        );
+    }
+
+    #[test]
+    fn incomplete_beta_known_values() {
+        // I_0.5(a, a) = 0.5 by symmetry.
+        for a in [0.5, 1.0, 2.5, 10.0, 150.0] {
+            assert!((inc_beta(a, a, 0.5) - 0.5).abs() < 1e-12, "a = {a}");
+        }
+        // I_x(1, 1) = x; I_x(a, 1) = x^a; I_x(1, b) = 1 − (1 − x)^b.
+        assert!((inc_beta(1.0, 1.0, 0.3) - 0.3).abs() < 1e-14);
+        assert!((inc_beta(3.0, 1.0, 0.4) - 0.064).abs() < 1e-14);
+        assert!((inc_beta(1.0, 4.0, 0.2) - (1.0 - 0.8f64.powi(4))).abs() < 1e-14);
+        // I_x(2, 2) = 3x² − 2x³ → at 0.3: 0.27 − 0.054 = 0.216.
+        assert!((inc_beta(2.0, 2.0, 0.3) - 0.216).abs() < 1e-14);
+    }
+
+    #[test]
+    fn f_distribution_matches_tables() {
+        // Tabulated upper 5 % critical values (e.g. NIST/SEMATECH e-Handbook table 1.3.6.7.2):
+        // F_0.95(10, 10) = 2.978, F_0.95(5, 20) = 2.711, F_0.95(1, 30) = 4.171; upper 1 %:
+        // F_0.99(10, 10) = 4.849.
+        for (p, d1, d2, tab) in [
+            (0.95, 10.0, 10.0, 2.978),
+            (0.95, 5.0, 20.0, 2.711),
+            (0.95, 1.0, 30.0, 4.171),
+            (0.99, 10.0, 10.0, 4.849),
+        ] {
+            let q = f_quantile(p, d1, d2);
+            assert!(
+                (q - tab).abs() < 6e-4,
+                "F_{p}({d1},{d2}) = {q}, table {tab}"
+            );
+            assert!((f_cdf(tab, d1, d2) - p).abs() < 2e-4);
+        }
+        // F(2, d2) has a closed-form CDF: 1 − (1 + 2f/d2)^(−d2/2).
+        let (f, d2) = (1.7, 9.0);
+        let exact = 1.0 - (1.0 + 2.0 * f / d2).powf(-d2 / 2.0);
+        assert!((f_cdf(f, 2.0, d2) - exact).abs() < 1e-13);
+        assert!((f_sf(f, 2.0, d2) - (1.0 - exact)).abs() < 1e-13);
+    }
+
+    #[test]
+    fn student_t_matches_tables() {
+        // t_0.975(10) = 2.228 (two-sided p = 0.05); t_0.995(30) = 2.750 (p = 0.01). With one
+        // dof t is Cauchy: P(|T| ≥ 1) = 0.5 exactly.
+        assert!((t_two_sided_p(2.228, 10.0) - 0.05).abs() < 1e-4);
+        assert!((t_two_sided_p(2.750, 30.0) - 0.01).abs() < 1e-4);
+        assert!((t_two_sided_p(1.0, 1.0) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn variance_test_interval_brackets_the_ratio() {
+        // n = 11 each (dof 10, 10): the ratio sqrt(2.978) ≈ 1.7257 is exactly at the one-sided
+        // 5 % level, so p_increase ≈ 0.05; the 95 % CI of the std ratio is
+        // ratio · [1/sqrt(F_0.975), sqrt(F_0.975)] with F_0.975(10,10) = 3.717 (table).
+        let base = Summary {
+            n: 11,
+            mean: 0.0,
+            std: 1.0,
+        };
+        let cur = Summary {
+            n: 11,
+            mean: 0.0,
+            std: 2.978f64.sqrt(),
+        };
+        let t = variance_test(&cur, &base).unwrap();
+        assert!((t.p_increase - 0.05).abs() < 2e-4);
+        let r = 2.978f64.sqrt();
+        assert!((t.std_ratio_ci95[0] - r / 3.717f64.sqrt()).abs() < 1e-3);
+        assert!((t.std_ratio_ci95[1] - r * 3.717f64.sqrt()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn line_fit_on_hand_data() {
+        // y = 2 + 0.5 x exactly → slope 0.5, intercept 2, R² = 1.
+        let pts: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, 2.0 + 0.5 * i as f64)).collect();
+        let f = fit_line(&pts).unwrap();
+        assert!((f.slope - 0.5).abs() < 1e-14 && (f.intercept - 2.0).abs() < 1e-14);
+        assert!((f.r_squared - 1.0).abs() < 1e-14);
+        // (1,1),(2,3),(3,2): x̄ = 2, ȳ = 2, Sxy = 1, Sxx = 2, Syy = 2 → slope 0.5,
+        // intercept 1, R² = 1²/(2·2) = 0.25 (by hand).
+        let f = fit_line(&[(1.0, 1.0), (2.0, 3.0), (3.0, 2.0)]).unwrap();
+        assert!((f.slope - 0.5).abs() < 1e-14);
+        assert!((f.intercept - 1.0).abs() < 1e-14);
+        assert!((f.r_squared - 0.25).abs() < 1e-14);
+    }
+
+    #[test]
+    fn quantiles_type7() {
+        // 1..=10: q = 0.25 → h = 2.25 → 3 + 0.25·1 = 3.25 (NumPy's default gives the same).
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(quantile_sorted(&v, 0.25), Some(3.25));
+        assert_eq!(quantile_sorted(&v, 0.0), Some(1.0));
+        assert_eq!(quantile_sorted(&v, 1.0), Some(10.0));
+    }
+}
