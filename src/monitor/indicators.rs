@@ -89,6 +89,7 @@ impl BinIndicators {
         baseline_t: Option<f64>,
         frozen: bool,
         histogram: Option<Histogram>,
+        with_ci: bool,
     ) -> Self {
         let comparable = frozen && current.n >= 2 && baseline.n >= 2;
         let std_ratio = (comparable && baseline.std > 0.0).then(|| current.std / baseline.std);
@@ -107,7 +108,7 @@ impl BinIndicators {
             baseline_frozen: frozen,
             std_ratio,
             variance_test: if comparable {
-                variance_test(&current, &baseline)
+                variance_test(&current, &baseline, with_ci)
             } else {
                 None
             },

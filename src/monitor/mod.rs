@@ -278,6 +278,17 @@ impl Monitor {
                 fresh.config.bins.count()
             )));
         }
+        if state.bins.is_none() && matches!(fresh.config.bins, BinsConfig::Fixed { .. }) {
+            return Err(MonitorError::StateMismatch(
+                "state is still learning equal-count bins, config has fixed edges".into(),
+            ));
+        }
+        let n_bins = state.bins.as_ref().map_or(0, TemperatureBins::count);
+        if state.statistics.iter().any(|s| s.bins.len() != n_bins) {
+            return Err(MonitorError::StateMismatch(
+                "per-statistic bins do not match the edges".into(),
+            ));
+        }
         let mut state = state;
         // Rules added since the save start fresh; rules removed are dropped.
         let mut alarms = fresh.state.alarms;
@@ -501,6 +512,7 @@ impl Monitor {
             b.baseline.mean_temperature_c(),
             b.baseline.frozen,
             hist,
+            histogram,
         ))
     }
 

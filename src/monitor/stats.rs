@@ -268,7 +268,7 @@ pub fn f_sf(f: f64, d1: f64, d2: f64) -> f64 {
     inc_beta(d2 / 2.0, d1 / 2.0, d2 / (d1 * f + d2))
 }
 
-/// The p-quantile of the F distribution (bisection on the CDF in log space; |ΔCDF| < 1e-12).
+/// The p-quantile of the F distribution (bisection on ln f to 1e-10, i.e. 1e-10 relative).
 pub fn f_quantile(p: f64, d1: f64, d2: f64) -> f64 {
     if !(p > 0.0 && p < 1.0) {
         return f64::NAN;
@@ -281,7 +281,7 @@ pub fn f_quantile(p: f64, d1: f64, d2: f64) -> f64 {
         } else {
             hi = mid;
         }
-        if hi - lo < 1e-12 {
+        if hi - lo < 1e-10 {
             break;
         }
     }
@@ -305,12 +305,13 @@ pub struct VarianceTest {
     pub p_increase: f64,
     /// Two-sided p-value: 2·min(P(F ≤ f), P(F ≥ f)).
     pub p_two_sided: f64,
-    /// 95 % confidence interval of the std ratio σ_cur/σ_base.
-    pub std_ratio_ci95: [f64; 2],
+    /// 95 % confidence interval of the std ratio σ_cur/σ_base (None when not computed).
+    pub std_ratio_ci95: Option<[f64; 2]>,
 }
 
-/// F-test of `cur` against `base` (both need n ≥ 2 and a positive baseline variance).
-pub fn variance_test(cur: &Summary, base: &Summary) -> Option<VarianceTest> {
+/// F-test of `cur` against `base` (both need n ≥ 2 and a positive baseline variance); the
+/// confidence interval (two quantile searches) only when `with_ci`.
+pub fn variance_test(cur: &Summary, base: &Summary, with_ci: bool) -> Option<VarianceTest> {
     if cur.n < 2 || base.n < 2 || !(base.std > 0.0) {
         return None;
     }
@@ -319,13 +320,16 @@ pub fn variance_test(cur: &Summary, base: &Summary) -> Option<VarianceTest> {
     let upper = f_sf(f, d1, d2);
     let lower = f_cdf(f, d1, d2);
     // Var ratio CI: [f / F_{0.975}(d1,d2), f / F_{0.025}(d1,d2)].
-    let q_hi = f_quantile(0.975, d1, d2);
-    let q_lo = f_quantile(0.025, d1, d2);
+    let (q_hi, q_lo) = if with_ci {
+        (f_quantile(0.975, d1, d2), f_quantile(0.025, d1, d2))
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     Some(VarianceTest {
         f_statistic: f,
         p_increase: upper,
         p_two_sided: (2.0 * upper.min(lower)).min(1.0),
-        std_ratio_ci95: [(f / q_hi).sqrt(), (f / q_lo).sqrt()],
+        std_ratio_ci95: with_ci.then(|| [(f / q_hi).sqrt(), (f / q_lo).sqrt()]),
     })
 }
 
@@ -505,7 +509,7 @@ mod tests {
             assert!((f_cdf(tab, d1, d2) - p).abs() < 2e-4);
         }
         // F(2, d2) has a closed-form CDF: 1 − (1 + 2f/d2)^(−d2/2).
-        let (f, d2) = (1.7, 9.0);
+        let (f, d2) = (1.7_f64, 9.0_f64);
         let exact = 1.0 - (1.0 + 2.0 * f / d2).powf(-d2 / 2.0);
         assert!((f_cdf(f, 2.0, d2) - exact).abs() < 1e-13);
         assert!((f_sf(f, 2.0, d2) - (1.0 - exact)).abs() < 1e-13);
@@ -535,11 +539,12 @@ mod tests {
             mean: 0.0,
             std: 2.978f64.sqrt(),
         };
-        let t = variance_test(&cur, &base).unwrap();
+        let t = variance_test(&cur, &base, true).unwrap();
         assert!((t.p_increase - 0.05).abs() < 2e-4);
         let r = 2.978f64.sqrt();
-        assert!((t.std_ratio_ci95[0] - r / 3.717f64.sqrt()).abs() < 1e-3);
-        assert!((t.std_ratio_ci95[1] - r * 3.717f64.sqrt()).abs() < 1e-3);
+        let ci = t.std_ratio_ci95.unwrap();
+        assert!((ci[0] - r / 3.717f64.sqrt()).abs() < 1e-3);
+        assert!((ci[1] - r * 3.717f64.sqrt()).abs() < 1e-3);
     }
 
     #[test]

@@ -92,7 +92,18 @@ fn equal_count_bins_are_learnt_then_the_baseline_freezes() {
     let snap = m.snapshot();
     for s in &snap.statistics {
         for b in &s.bins {
-            assert_eq!(b.baseline.n, 60, "{:?} bin {}", s.statistic, b.bin);
+            // Held records are split 60 per bin; the weight statistics lack the rigid trucks
+            // that only the (any-class) frequency family takes.
+            if s.statistic == Statistic::FirstFrequency {
+                assert_eq!(b.baseline.n, 60, "bin {}", b.bin);
+            } else {
+                assert!(
+                    b.baseline.n <= 60 && b.baseline.n >= 55,
+                    "{:?} bin {}",
+                    s.statistic,
+                    b.bin
+                );
+            }
             assert!(b.baseline_frozen);
         }
     }
@@ -217,8 +228,23 @@ fn frequency_drop_fires_the_frequency_alarm() {
         .collect();
     assert!(!freq.is_empty());
     assert!(freq.iter().all(|(i, _)| *i >= 600));
-    // Relative shift near −2 % (bin mean of 30–40 values: sd 0.15/32.9/√30 ≈ 0.08 %).
-    assert!((freq[0].1.value + 0.02).abs() < 0.01, "{}", freq[0].1.value);
+    assert!(
+        freq[0].1.value <= -0.01,
+        "fires at the threshold or beyond: {}",
+        freq[0].1.value
+    );
+    // At the end every window holds only dropped values: relative shift −2 % ± 0.3 pp (3 sd of
+    // the difference of a 40-mean and a 60-mean: 0.15/32.9·√(1/40 + 1/60) ≈ 0.09 pp).
+    let snap = m.snapshot();
+    let f = snap
+        .statistics
+        .iter()
+        .find(|s| s.statistic == Statistic::FirstFrequency)
+        .unwrap();
+    for b in &f.bins {
+        let shift = b.relative_mean_shift.unwrap();
+        assert!((shift + 0.02).abs() < 0.003, "bin {}: {shift}", b.bin);
+    }
 }
 
 #[test]
@@ -261,10 +287,13 @@ fn restore_mid_run_gives_the_same_snapshots_and_alarms() {
             }
             let o = m.push(r);
             out.push((o.snapshot, o.alarms));
+            let firing = m
+                .alarms()
+                .find(|a| a.state == AlarmState::Firing)
+                .map(|a| a.alarm_id.clone());
             if i == 700
-                && let Some(a) = m.alarms().find(|a| a.state == AlarmState::Firing)
+                && let Some(id) = firing
             {
-                let id = a.alarm_id.clone();
                 out.push((None, vec![m.acknowledge(&id, "ops", r.time_ns).unwrap()]));
             }
         }
@@ -390,14 +419,15 @@ fn duration_baseline_freezes_at_the_end_of_the_span() {
         }
     }
     let snap = m.snapshot();
-    let base: usize = snap.statistics[2].bins.iter().map(|b| b.baseline.n).sum();
-    let cur: usize = snap.statistics[2].bins.iter().map(|b| b.current.n).sum();
+    // The frequency family takes every class (the rigid trucks too), so it sees every record.
+    let base: usize = snap.statistics[3].bins.iter().map(|b| b.baseline.n).sum();
+    let cur: usize = snap.statistics[3].bins.iter().map(|b| b.current.n).sum();
     assert_eq!(base + cur, n);
     assert_eq!(
         cur, 1,
         "the record that closed the span is the first of the window"
     );
     // Records at i·60 s for i = 1.. minus every 37th (rigid); inside the span: i ≤ 120.
-    let inside = (1..=120).filter(|i| i % 37 != 0).count();
+    let inside = 120;
     assert_eq!(base, inside);
 }
