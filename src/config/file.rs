@@ -21,6 +21,8 @@ pub struct SiteFile {
     pub simulator: SimulatorConfig,
     #[serde(default)]
     pub wim: super::wim::WimConfig,
+    #[serde(default)]
+    pub monitor: super::MonitorConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -406,6 +408,9 @@ impl SiteFile {
         for msg in self.wim.validate() {
             p.0.push(msg);
         }
+        for msg in self.monitor.validate() {
+            p.push("monitor", msg);
+        }
 
         if !p.0.is_empty() {
             return Err(p.0);
@@ -437,6 +442,7 @@ impl SiteFile {
             },
             simulator: self.simulator.clone(),
             wim: self.wim.clone(),
+            monitor: self.monitor.clone(),
         })
     }
 }

@@ -7,6 +7,7 @@
 //! and what is wrong, and all problems are reported at once.
 
 pub mod file;
+pub mod monitor;
 pub mod quantity;
 pub mod simulator;
 pub mod wim;
@@ -14,6 +15,7 @@ pub mod wim;
 use std::path::Path;
 
 pub use file::SiteFile;
+pub use monitor::MonitorConfig;
 pub use simulator::SimulatorConfig;
 pub use wim::WimConfig;
 
@@ -165,6 +167,8 @@ pub struct Site {
     pub simulator: SimulatorConfig,
     /// The B-WIM engine's tuning (defaults when the file has no `[wim]` section).
     pub wim: WimConfig,
+    /// The damage indicators and alarm rules (defaults when the file has no `[monitor]` section).
+    pub monitor: MonitorConfig,
 }
 
 impl Site {
