@@ -33,6 +33,7 @@ pub mod hilbert;
 pub mod modal;
 pub mod peaks;
 pub mod savgol;
+pub mod special;
 pub mod spectrum;
 pub mod xcorr;
 
