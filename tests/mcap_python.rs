@@ -11,21 +11,26 @@ use bridgewatch::model::{NS_PER_S, SourceItem};
 
 const T0: i64 = 1_797_192_000 * NS_PER_S;
 
+/// True when python3 has the packages; otherwise fails under `CI=true` (CI installs them) and
+/// returns false with a SKIPPED message elsewhere.
 fn python_ready() -> bool {
-    Command::new("python3")
+    let ok = Command::new("python3")
         .args(["-c", "import mcap, google.protobuf, zstandard"])
         .output()
         .map(|o| o.status.success())
-        .unwrap_or(false)
+        .unwrap_or(false);
+    if !ok {
+        if std::env::var("CI").as_deref() == Ok("true") {
+            panic!("CI=true but python3 cannot import mcap, protobuf and zstandard");
+        }
+        eprintln!("SKIPPED: python3 with mcap, protobuf and zstandard is not available");
+    }
+    ok
 }
 
 #[test]
 fn a_file_written_from_the_docs_in_python_reads_back() {
     if !python_ready() {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import mcap, protobuf and zstandard");
-        }
-        eprintln!("SKIPPED: python3 with mcap, protobuf and zstandard is not available");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -105,10 +110,6 @@ fn a_file_written_from_the_docs_in_python_reads_back() {
 #[test]
 fn python_parses_our_blocks_with_our_descriptor() {
     if !python_ready() {
-        if std::env::var("CI").as_deref() == Ok("true") {
-            panic!("CI=true but python3 cannot import mcap, protobuf and zstandard");
-        }
-        eprintln!("SKIPPED: python3 with mcap, protobuf and zstandard is not available");
         return;
     }
     use bridgewatch::ingest::mcap::McapRecorder;
