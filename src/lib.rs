@@ -17,8 +17,6 @@ pub mod monitor;
 pub mod signal;
 pub mod vbi;
 pub mod wim;
-// The durable shell rooms; behind the `store` feature until verified (see docs/storage.md).
-#[cfg(feature = "store")]
+// The durable shell rooms: SQLite repository and webhook dispatcher.
 pub mod alert;
-#[cfg(feature = "store")]
 pub mod store;

@@ -1,6 +1,5 @@
 //! Webhook delivery end to end against a test receiver on 127.0.0.1 (axum): payload shape and
 //! signature, Retry-After, outage then recovery, circuit breaker, dispatcher restart.
-#![cfg(feature = "store")]
 
 use std::collections::{BTreeMap, VecDeque};
 use std::net::SocketAddr;
@@ -349,31 +348,34 @@ async fn receiver_down_then_up_gets_every_notice_once_in_order() {
     stop.send(true).unwrap();
     task.await.unwrap();
 
-    let st = rx.0.lock().unwrap();
-    let rules: Vec<String> = st
-        .hits
-        .iter()
-        .map(|h| {
-            let v: serde_json::Value = serde_json::from_slice(&h.body).unwrap();
-            v["alerts"][0]["labels"]["alertname"]
-                .as_str()
-                .unwrap()
-                .to_string()
-        })
-        .collect();
+    let (rules, ids) = {
+        let st = rx.0.lock().unwrap();
+        let rules: Vec<String> = st
+            .hits
+            .iter()
+            .map(|h| {
+                let v: serde_json::Value = serde_json::from_slice(&h.body).unwrap();
+                v["alerts"][0]["labels"]["alertname"]
+                    .as_str()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect();
+        let ids: Vec<i64> = st
+            .hits
+            .iter()
+            .map(|h| {
+                h.headers["x-bridgewatch-delivery"]
+                    .to_str()
+                    .unwrap()
+                    .parse()
+                    .unwrap()
+            })
+            .collect();
+        (rules, ids)
+    };
     let want: Vec<String> = (0..n).map(|k| format!("rule{k:02}")).collect();
     assert_eq!(rules, want, "every notice exactly once, oldest first");
-    let ids: Vec<i64> = st
-        .hits
-        .iter()
-        .map(|h| {
-            h.headers["x-bridgewatch-delivery"]
-                .to_str()
-                .unwrap()
-                .parse()
-                .unwrap()
-        })
-        .collect();
     assert!(ids.windows(2).all(|w| w[0] < w[1]));
     let stats = store.outbox_stats().await.unwrap();
     assert_eq!((stats[0].pending, stats[0].delivered), (0, n));
@@ -480,19 +482,20 @@ async fn a_restarted_dispatcher_resumes_from_the_outbox() {
     stop.send(true).unwrap();
     task.await.unwrap();
 
-    let st = rx.0.lock().unwrap();
-    let delivered: Vec<String> = st
-        .hits
-        .iter()
-        .filter(|h| h.status == 200)
-        .map(|h| {
-            let v: serde_json::Value = serde_json::from_slice(&h.body).unwrap();
-            v["alerts"][0]["labels"]["alertname"]
-                .as_str()
-                .unwrap()
-                .to_string()
-        })
-        .collect();
+    let delivered: Vec<String> =
+        rx.0.lock()
+            .unwrap()
+            .hits
+            .iter()
+            .filter(|h| h.status == 200)
+            .map(|h| {
+                let v: serde_json::Value = serde_json::from_slice(&h.body).unwrap();
+                v["alerts"][0]["labels"]["alertname"]
+                    .as_str()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect();
     assert_eq!(
         delivered,
         (0..6).map(|k| format!("rule{k}")).collect::<Vec<_>>()

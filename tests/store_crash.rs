@@ -4,7 +4,6 @@
 //! The test binary re-runs itself as the writer (`BW_CRASH_DB` set, the ignored test
 //! `crash_child_writer` selected). The writer prints `committed <n>` after each commit returns;
 //! the parent kills it with SIGKILL after a number of commits while it keeps writing.
-#![cfg(feature = "store")]
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

@@ -1,6 +1,5 @@
 //! Store: idempotent batched inserts, round trips, filtered keyset paging, per-day counts,
 //! rejects, truths, checkpoint, calibrations, snapshots.
-#![cfg(feature = "store")]
 
 use bridgewatch::model::{
     EventSignals, RejectedEvent, VehicleKind, VehicleRecord, VehicleTruth, WarningFlags,
@@ -28,7 +27,7 @@ fn record(i: usize) -> VehicleRecord {
         speed_mps: 20.0 + (i % 9) as f64,
         spacings_m: (1..axles).map(|a| 1.3 + a as f64).collect(),
         class: ["11", "12", "22", "113"][axles - 2].to_string(),
-        temperature_c: if i % 5 == 0 {
+        temperature_c: if i.is_multiple_of(5) {
             None
         } else {
             Some(10.0 + i as f64 * 0.01)
@@ -40,14 +39,14 @@ fn record(i: usize) -> VehicleRecord {
             condition_number: 12.5,
             regularisation: 0.0,
         },
-        acceleration: (i % 4 != 0).then(|| WeighResult {
+        acceleration: (!i.is_multiple_of(4)).then(|| WeighResult {
             gvw_n: loads.iter().sum::<f64>() * 0.94,
             axle_loads_n: loads.iter().map(|l| l * 0.94).collect(),
             reduced_chi2: f64::NAN,
             condition_number: f64::INFINITY,
             regularisation: 1e-3,
         }),
-        free_vibration_hz: (i % 3 == 0).then_some(17.2),
+        free_vibration_hz: i.is_multiple_of(3).then_some(17.2),
         flags: WarningFlags(i as u32 & 0x3f),
         truth_id: Some(i as u64),
     }

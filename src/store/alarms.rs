@@ -200,7 +200,7 @@ impl Store {
     where
         F: FnOnce(&AlarmRow) -> Vec<NewOutbox>,
     {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let existing = match notice.alarm_id {
             Some(id) => Some(
                 load_alarm(&mut tx, id)

@@ -122,7 +122,7 @@ impl Store {
         data: &serde_json::Value,
         activate: bool,
     ) -> Result<i64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         if activate {
             sqlx::query("UPDATE calibrations SET active = 0 WHERE active = 1")
                 .execute(&mut *tx)
@@ -145,7 +145,7 @@ impl Store {
 
     /// Makes version `id` the active calibration.
     pub async fn activate_calibration(&self, id: i64) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         sqlx::query("UPDATE calibrations SET active = 0 WHERE active = 1")
             .execute(&mut *tx)
             .await?;

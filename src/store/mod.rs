@@ -133,6 +133,18 @@ impl Store {
         Store::open(path.to_string_lossy()).await
     }
 
+    /// Starts a write transaction with `BEGIN IMMEDIATE`.
+    ///
+    /// A deferred `BEGIN` takes the write lock only at the first write; in WAL mode, if another
+    /// connection committed in between, SQLite returns `SQLITE_BUSY` at once (the busy timeout
+    /// cannot help: the snapshot is stale). Taking the lock up front makes writers queue on the
+    /// busy timeout instead. Every transaction of the store writes, so every one uses this.
+    pub(crate) async fn write_tx(
+        &self,
+    ) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, sqlx::Error> {
+        self.pool.begin_with("BEGIN IMMEDIATE").await
+    }
+
     /// The underlying pool, for rooms that need a query the store does not offer yet.
     pub fn pool(&self) -> &SqlitePool {
         &self.pool

@@ -77,7 +77,7 @@ const OUTBOX_COLUMNS: &str = "id, receiver, alarm_id, fingerprint, payload, crea
 impl Store {
     /// Writes outbox rows not tied to an alarm (tests, manual re-sends).
     pub async fn enqueue_outbox(&self, rows: &[NewOutbox]) -> Result<Vec<i64>, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let ids = insert_outbox_in(&mut tx, None, rows, now_ns()).await?;
         tx.commit().await?;
         Ok(ids)

@@ -323,7 +323,7 @@ impl Store {
         &self,
         rows: &[(VehicleRecord, Option<EventSignals>)],
     ) -> Result<InsertCounts, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let c = insert_vehicles_in(&mut tx, rows).await?;
         tx.commit().await?;
         Ok(c)
@@ -334,7 +334,7 @@ impl Store {
         &self,
         rows: &[RejectedEvent],
     ) -> Result<InsertCounts, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let c = insert_rejected_in(&mut tx, rows).await?;
         tx.commit().await?;
         Ok(c)
@@ -342,7 +342,7 @@ impl Store {
 
     /// Stores simulator ground truth; (lane, arrival_ns) is the natural key.
     pub async fn insert_truths(&self, rows: &[VehicleTruth]) -> Result<InsertCounts, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let c = insert_truths_in(&mut tx, rows).await?;
         tx.commit().await?;
         Ok(c)
@@ -350,7 +350,7 @@ impl Store {
 
     /// Writes vehicles, rejects, truths and (optionally) the ingest checkpoint atomically.
     pub async fn write_batch(&self, batch: IngestBatch<'_>) -> Result<BatchCounts, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.write_tx().await?;
         let counts = BatchCounts {
             vehicles: insert_vehicles_in(&mut tx, batch.vehicles).await?,
             rejected: insert_rejected_in(&mut tx, batch.rejected).await?,
