@@ -11,6 +11,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod daemon;
 pub mod ingest;
 pub mod model;
 pub mod monitor;

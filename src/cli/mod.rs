@@ -3,7 +3,9 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+pub mod calibrate;
 pub mod damage_spec;
+pub mod replay;
 pub mod simulate;
 
 /// Exit code for a configuration error (bad site file, bad flags).
@@ -26,6 +28,10 @@ pub struct Cli {
 pub enum Command {
     /// Play synthetic traffic over a site with the built-in VBI simulator and record it to MCAP.
     Simulate(simulate::SimulateArgs),
+    /// Influence lines from a recording of calibration trucks of known axle loads.
+    Calibrate(calibrate::CalibrateArgs),
+    /// Weigh every vehicle of a recording and store the records in SQLite.
+    Replay(replay::ReplayArgs),
 }
 
 /// Parse the command line and run it.
@@ -33,10 +39,13 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     init_tracing();
     let result = match cli.command {
-        Command::Simulate(args) => simulate::run(args),
+        Command::Simulate(args) => simulate::run(args).map(|()| None),
+        Command::Calibrate(args) => calibrate::run(args).map(|()| None),
+        Command::Replay(args) => replay::run(args),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(None) => ExitCode::SUCCESS,
+        Ok(Some(code)) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
             if e.downcast_ref::<crate::config::ConfigError>().is_some() {

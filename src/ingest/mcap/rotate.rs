@@ -18,24 +18,10 @@ use super::{McapRecorder, RecorderOptions, item_time_ns};
 
 const NS_PER_HOUR: i64 = 3600 * NS_PER_S;
 
-/// Civil date (year, month, day) of a day count since 1970-01-01 (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
-}
-
 /// File name of the hour holding `time_ns`: `<prefix>-YYYYMMDDTHH.mcap` (UTC).
 pub fn hour_file_name(prefix: &str, time_ns: i64) -> String {
     let hour = time_ns.div_euclid(NS_PER_HOUR);
-    let (y, m, d) = civil_from_days(hour.div_euclid(24));
+    let (y, m, d) = crate::model::civil_from_days(hour.div_euclid(24));
     format!(
         "{prefix}-{y:04}{m:02}{d:02}T{:02}.mcap",
         hour.rem_euclid(24)

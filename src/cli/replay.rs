@@ -1,0 +1,140 @@
+//! `bridgewatch replay`: weigh every vehicle of an MCAP recording and store the records, the
+//! rejected events and the ground truth in SQLite, as fast as the machine allows.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::config::Site;
+use crate::daemon::replay::replay_to_store;
+use crate::store::Store;
+
+/// Exit code when the recording was processed only up to damage (truncated or corrupt file):
+/// everything before it is stored.
+pub const EXIT_PARTIAL: u8 = 3;
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording (`bridgewatch simulate` or the daemon's hourly files).
+    pub recording: PathBuf,
+    /// Site file.
+    #[arg(long, default_value = "config/default.toml")]
+    pub config: PathBuf,
+    /// Influence-line calibration file (`bridgewatch calibrate`). Without it the database's
+    /// active calibration is used, and without that the theoretical lines (records flagged
+    /// UNCALIBRATED).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// SQLite database (created if missing).
+    #[arg(long, default_value = "data/bridgewatch.db")]
+    pub db: String,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Load the calibration named on the command line, or the store's active one.
+pub(crate) async fn load_calibration(
+    site: &Site,
+    file: Option<&std::path::Path>,
+    store: Option<&Store>,
+) -> anyhow::Result<Option<crate::wim::Calibration>> {
+    let cal = if let Some(path) = file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read calibration {}", path.display()))?;
+        Some(
+            crate::wim::Calibration::from_json(&text)
+                .with_context(|| format!("calibration {}", path.display()))?,
+        )
+    } else if let Some(store) = store {
+        match store.active_calibration().await? {
+            Some(c) => Some(
+                serde_json::from_value::<crate::wim::Calibration>(c.data.clone())
+                    .with_context(|| format!("stored calibration {} is unreadable", c.id))?,
+            ),
+            None => None,
+        }
+    } else {
+        None
+    };
+    if let Some(c) = &cal {
+        c.check_site(site)
+            .context("the calibration does not fit the site")?;
+    }
+    Ok(cal)
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
+    let site = Site::load(&args.config)?;
+    let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    rt.block_on(async move {
+        let store = Store::open(&args.db)
+            .await
+            .with_context(|| format!("opening the database {}", args.db))?;
+        let calibration = load_calibration(&site, args.calibration.as_deref(), Some(&store)).await?;
+        if calibration.is_none() {
+            tracing::warn!(
+                "no calibration: weighing with the theoretical influence lines (records flagged UNCALIBRATED)"
+            );
+        }
+        let total = std::fs::metadata(&args.recording).map(|m| m.len()).unwrap_or(0);
+        let bar = bytes_bar(total);
+        let b2 = bar.clone();
+        let summary = replay_to_store(&site, &args.recording, calibration, &store, move |n| {
+            b2.set_position(n)
+        })
+        .await?;
+        bar.finish_and_clear();
+        store.close().await;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        } else {
+            println!(
+                "{}: {} blocks in {:.1} s ({}× real time)",
+                args.recording.display(),
+                summary.blocks,
+                summary.elapsed_s,
+                summary
+                    .speed_factor()
+                    .map_or("–".to_string(), |f| format!("{f:.0}"))
+            );
+            println!(
+                "vehicles: {} new, {} already stored; rejected events: {} new, {} already stored; truths: {} new",
+                summary.vehicles.inserted,
+                summary.vehicles.duplicates,
+                summary.rejected.inserted,
+                summary.rejected.duplicates,
+                summary.truths.inserted
+            );
+            if summary.bad_items > 0 {
+                println!("{} bad items skipped (see the log)", summary.bad_items);
+            }
+            println!("recording: {}", summary.end);
+        }
+        if summary.partial {
+            eprintln!(
+                "warning: the recording was processed only up to the damage: {}",
+                summary.end
+            );
+            return Ok(Some(EXIT_PARTIAL));
+        }
+        Ok(None)
+    })
+}
+
+fn bytes_bar(total: u64) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {bytes}/{total_bytes} ({bytes_per_sec}, ETA {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
