@@ -130,7 +130,7 @@ impl WimStage {
                 if self.resume_after_ns.is_some_and(|r| t.time_ns <= r) {
                     return None;
                 }
-                self.batch.temperatures.push(t.clone());
+                self.batch.temperatures.push(*t);
             }
             SourceItem::Truth(t) => {
                 if self.resume_after_ns.is_some_and(|r| t.arrival_ns <= r) {
