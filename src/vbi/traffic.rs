@@ -470,15 +470,19 @@ impl Iterator for TrafficGenerator {
     }
 }
 
-/// A calibration run: `n_trucks` loaded 5-axle `113` trucks followed by one loaded 2-axle `11`,
-/// all in the site's first lane, speeds spread evenly over the traffic's mean ± 2σ (within the
+/// A calibration run: in every lane of the site in turn (first lane first), `n_trucks` loaded
+/// 5-axle `113` trucks followed by one loaded 2-axle `11`, speeds spread evenly over the traffic's mean ± 2σ (within the
 /// speed range), each arriving when the previous one has left the bridge and
 /// `free_vibration_s` + 5 s have passed, so each crosses alone. Loads and spacings are drawn
 /// from the class models (loaded component) and are known exactly through the truth.
 pub fn calibration_run(site: &Site, n_trucks: usize, seed: u64) -> Vec<VehicleTruth> {
     let t = &site.simulator.traffic;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix_seed(seed, 0xCA1B));
-    let lane = site.lanes.first().map_or(1, |l| l.id);
+    let lanes: Vec<u8> = if site.lanes.is_empty() {
+        vec![1]
+    } else {
+        site.lanes.iter().map(|l| l.id).collect()
+    };
     let n = n_trucks + 1;
     let lo = (t.speed_mean_mps - 2.0 * t.speed_std_mps).max(t.speed_range_mps[0]);
     let hi = (t.speed_mean_mps + 2.0 * t.speed_std_mps).min(t.speed_range_mps[1]);
@@ -486,8 +490,8 @@ pub fn calibration_run(site: &Site, n_trucks: usize, seed: u64) -> Vec<VehicleTr
     let mut arrival_s = site.simulator.environment.start_unix_s as f64 + lead_s;
     let artic = ClassModel::default_for(VehicleKind::Artic5);
     let rigid = ClassModel::default_for(VehicleKind::Rigid2);
-    let mut out = Vec::with_capacity(n);
-    for k in 0..n {
+    let mut out = Vec::with_capacity(n * lanes.len());
+    for (k, lane) in (0..n * lanes.len()).map(|i| (i % n, lanes[i / n])) {
         let frac = if n_trucks > 1 {
             (k % n_trucks.max(1)) as f64 / (n_trucks - 1) as f64
         } else {
@@ -507,7 +511,7 @@ pub fn calibration_run(site: &Site, n_trucks: usize, seed: u64) -> Vec<VehicleTr
             spacings,
             secs_to_ns(arrival_s),
         );
-        v.id = k as u64;
+        v.id = out.len() as u64;
         arrival_s += (site.bridge.length_m() + v.wheelbase_m()) / speed
             + site.simulator.integration.free_vibration_s
             + 5.0;
@@ -769,11 +773,18 @@ mod tests {
     #[test]
     fn calibration_and_half_car_populations() {
         let s = site();
-        let c = calibration_run(&s, 10, 1);
-        assert_eq!(c.len(), 11);
+        let all = calibration_run(&s, 10, 1);
+        // Eleven trucks per lane, lane 1 first, each crossing alone.
+        assert_eq!(all.len(), 22);
+        assert!(all[..11].iter().all(|v| v.lane == 1) && all[11..].iter().all(|v| v.lane == 2));
+        assert!(all.iter().enumerate().all(|(i, v)| v.id == i as u64));
+        for w in all.windows(2) {
+            assert!(w[1].arrival_ns > w[0].arrival_ns);
+        }
+        let c = &all[..11];
         assert_eq!(c.iter().filter(|v| v.class == "113").count(), 10);
         assert_eq!(c[10].class, "11");
-        assert!(c.iter().all(|v| v.lane == 1));
+        assert_eq!(all[21].class, "11");
         let speeds: Vec<f64> = c[..10].iter().map(|v| v.speed_mps).collect();
         // mean ± 2σ = 24.5 ± 1.94 m/s
         assert!(
