@@ -20,3 +20,5 @@ pub mod wim;
 // The durable shell rooms: SQLite repository and webhook dispatcher.
 pub mod alert;
 pub mod store;
+// The HTTP API over the store and the daemon's live state.
+pub mod api;
