@@ -1203,3 +1203,59 @@ async fn serve_answers_over_tcp_and_shuts_down() {
         .unwrap()
         .unwrap();
 }
+
+#[tokio::test]
+async fn a_stalled_request_body_gets_a_json_408() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let f = fixture(
+        Some(TOKEN),
+        Daemon::Answers,
+        ApiConfig {
+            request_timeout: Duration::from_millis(300),
+            ..ApiConfig::default()
+        },
+    )
+    .await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(api::serve(
+        listener,
+        f.state.clone(),
+        std::future::pending(),
+    ));
+    // A client that announces 100 bytes of body and sends one: the body timeout (half the
+    // request timeout, 150 ms) ends the wait with 408, the client's fault, not a 5xx.
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(
+        format!(
+            "POST /api/v1/calibrations HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {TOKEN}\r\n\
+             Content-Type: application/json\r\nContent-Length: 100\r\n\r\n{{"
+        )
+        .as_bytes(),
+    )
+    .await
+    .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut buf = Vec::new();
+    let mut chunk = [0u8; 4096];
+    while !String::from_utf8_lossy(&buf).contains("}}") {
+        let n = tokio::time::timeout(Duration::from_secs(5), s.read(&mut chunk))
+            .await
+            .expect("an answer within 5 s")
+            .unwrap();
+        if n == 0 {
+            break;
+        }
+        buf.extend_from_slice(&chunk[..n]);
+    }
+    let text = String::from_utf8_lossy(&buf);
+    assert!(text.starts_with("HTTP/1.1 408"), "{text}");
+    assert!(text.contains("application/json"), "{text}");
+    assert!(text.contains(r#""code":"timeout""#), "{text}");
+    let took = t0.elapsed();
+    assert!(
+        took >= Duration::from_millis(120) && took < Duration::from_secs(3),
+        "{took:?}"
+    );
+    assert!(f.store.list_calibrations().await.unwrap().is_empty());
+}

@@ -170,7 +170,40 @@ macro_rules! from_rejection {
         }
     )*};
 }
-from_rejection!(QueryRejection, PathRejection, JsonRejection, BytesRejection);
+from_rejection!(QueryRejection, PathRejection, JsonRejection);
+
+impl From<BytesRejection> for ApiError {
+    /// A body that stops arriving (the body-timeout layer's error somewhere in the source chain)
+    /// is the client's doing: 408, not the 400 axum gives every unknown body error.
+    fn from(r: BytesRejection) -> Self {
+        let mut source: Option<&(dyn std::error::Error + 'static)> = Some(&r);
+        while let Some(e) = source {
+            if e.is::<tower_http::timeout::TimeoutError>() {
+                return ApiError::Rejection {
+                    status: StatusCode::REQUEST_TIMEOUT,
+                    message: "the request body did not arrive in time".into(),
+                };
+            }
+            source = e.source();
+        }
+        ApiError::Rejection {
+            status: r.status(),
+            message: r.body_text(),
+        }
+    }
+}
+
+/// For the daemon's replies to [`Command`](super::Command)s that the monitor refuses.
+impl From<crate::monitor::MonitorError> for ApiError {
+    fn from(e: crate::monitor::MonitorError) -> Self {
+        use crate::monitor::MonitorError as M;
+        match e {
+            M::UnknownAlarm(_) => ApiError::NotFound(e.to_string()),
+            M::NotFiring { .. } => ApiError::Conflict(e.to_string()),
+            M::InvalidConfig(_) | M::StateMismatch(_) => ApiError::Internal(e.to_string()),
+        }
+    }
+}
 
 /// Rewrites every error response that is not already JSON (axum's 404/405, the body-limit 413,
 /// the timeout layer's 503) into the JSON error body, keeping its status.

@@ -24,7 +24,7 @@ use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
 use axum::routing::{get, post};
 use tower_http::limit::RequestBodyLimitLayer;
-use tower_http::timeout::TimeoutLayer;
+use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
 pub use error::ApiError;
@@ -36,8 +36,9 @@ use routes::{alarms, calibration, indicators, system, vehicles};
 /// Prefix of the JSON API.
 pub const PREFIX: &str = "/api/v1";
 
-/// The whole API: `/api/v1/...`, `/metrics` and `/openapi.json`, with the body limit, the
-/// request timeout (→ 503) and JSON error bodies for every failure.
+/// The whole API: `/api/v1/...`, `/metrics` and `/openapi.json`, with the body limit, a body
+/// timeout of half the request timeout (→ 408), the request timeout (→ 503) and JSON error
+/// bodies for every failure.
 pub fn router(state: AppState) -> Router {
     let api = Router::new()
         .route("/health", get(system::health))
@@ -74,6 +75,8 @@ pub fn router(state: AppState) -> Router {
         // so); axum's own default limit is lifted so there is only one.
         .layer(DefaultBodyLimit::disable())
         .layer(RequestBodyLimitLayer::new(limit))
+        // A client that stalls its body gets 408 (its fault) before the request timeout's 503.
+        .layer(RequestBodyTimeoutLayer::new(timeout / 2))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::SERVICE_UNAVAILABLE,
             timeout,

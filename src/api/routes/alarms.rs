@@ -2,13 +2,12 @@
 //! its webhooks, and acknowledging one through the daemon.
 
 use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
 use serde::{Deserialize, Serialize};
 
 use crate::alert::ReceiverMetrics;
 use crate::api::error::ApiError;
-use crate::api::extract::{ApiPath, ApiQuery, Authorized};
+use crate::api::extract::{ApiBody, ApiPath, ApiQuery, Authorized};
 use crate::api::routes::vehicles::check_limit;
 use crate::api::state::{AppState, Command};
 use crate::store::{AlarmEventRow, AlarmFilter, AlarmRow};
@@ -107,7 +106,7 @@ pub async fn ack(
     _auth: Authorized,
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    body: Bytes,
+    ApiBody(body): ApiBody,
 ) -> Result<Json<AlarmRow>, ApiError> {
     let by = if body.iter().all(u8::is_ascii_whitespace) {
         DEFAULT_ACK_BY.to_string()

@@ -2,14 +2,13 @@
 //! a new one (validated against the site, stored, optionally activated through the daemon).
 
 use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
 use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use crate::api::error::ApiError;
-use crate::api::extract::{ApiPath, ApiQuery, Authorized};
+use crate::api::extract::{ApiBody, ApiPath, ApiQuery, Authorized};
 use crate::api::state::{AppState, Command};
 use crate::store::{Calibration as StoredCalibration, CalibrationMeta};
 use crate::wim::calibrate::Calibration;
@@ -93,7 +92,7 @@ pub async fn upload(
     _auth: Authorized,
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<UploadParams>,
-    body: Bytes,
+    ApiBody(body): ApiBody,
 ) -> Result<(StatusCode, Json<Uploaded>), ApiError> {
     let text = std::str::from_utf8(&body)
         .map_err(|_| ApiError::bad_request("bad_body", "the body is not UTF-8 text"))?;
