@@ -640,6 +640,28 @@ async fn bad_input_gets_a_4xx_json_error() {
             StatusCode::BAD_REQUEST,
             "bad_request",
         ),
+        ("/api/v1/alarms/abc", StatusCode::BAD_REQUEST, "bad_request"),
+        (
+            "/api/v1/alarms?limit=0",
+            StatusCode::BAD_REQUEST,
+            "bad_parameter",
+        ),
+        (
+            "/api/v1/indicators/history?limit=0",
+            StatusCode::BAD_REQUEST,
+            "bad_parameter",
+        ),
+        (
+            "/api/v1/vehicles/counts?limit=5",
+            StatusCode::BAD_REQUEST,
+            "bad_parameter",
+        ),
+        // Larger than i64: a bad id, not a missing one.
+        (
+            "/api/v1/vehicles/99999999999999999999",
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+        ),
     ];
     for (uri, status, code) in cases {
         let r = get(&f.app, uri).await;
@@ -694,6 +716,31 @@ async fn bad_input_gets_a_4xx_json_error() {
     )
     .await;
     assert_eq!(r.error(StatusCode::BAD_REQUEST), "bad_request");
+    for uri in [
+        "/api/v1/alarms/abc/ack",
+        "/api/v1/calibrations/abc/activate",
+    ] {
+        let r = post(&f.app, uri, Some(TOKEN), "").await;
+        assert_eq!(r.error(StatusCode::BAD_REQUEST), "bad_request", "{uri}");
+    }
+    let r = post(
+        &f.app,
+        "/api/v1/calibrations?activat=true",
+        Some(TOKEN),
+        "{}",
+    )
+    .await;
+    assert_eq!(r.error(StatusCode::BAD_REQUEST), "bad_request");
+    let r = post(
+        &f.app,
+        "/api/v1/calibrations",
+        Some(TOKEN),
+        vec![0xffu8, 0xfe],
+    )
+    .await;
+    assert_eq!(r.error(StatusCode::BAD_REQUEST), "bad_body");
+    let r = post(&f.app, "/api/v1/calibrations", Some(TOKEN), "").await;
+    assert_eq!(r.error(StatusCode::BAD_REQUEST), "bad_body");
     let r = post(&f.app, "/api/v1/calibrations/99/activate", Some(TOKEN), "").await;
     assert_eq!(r.error(StatusCode::NOT_FOUND), "not_found");
 
