@@ -18,8 +18,8 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use super::AlertError;
-use super::config::{AlertConfig, Receiver};
 use super::sign;
+use crate::config::alert::{AlertConfig, Receiver};
 use crate::store::{OutboxRow, Store, now_ns};
 
 /// Circuit-breaker state of a receiver.

@@ -8,13 +8,12 @@
 //! and an HMAC-SHA256 signature header. Delivery is at-least-once; receivers deduplicate with
 //! the alert `fingerprint` plus the `X-Bridgewatch-Delivery` id. See `docs/webhooks.md`.
 
-mod config;
 mod dispatch;
 mod payload;
 pub mod sign;
 
+pub use crate::config::alert::{AlertConfig, Receiver};
 pub use crate::store::{AlarmState, AlertNotice};
-pub use config::{AlertConfig, Receiver};
 pub use dispatch::{
     Attempt, BreakerState, CircuitBreaker, Dispatcher, DispatcherHandle, ReceiverMetrics,
     full_jitter, parse_retry_after, retry_delay,

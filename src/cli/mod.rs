@@ -6,6 +6,7 @@ use std::process::ExitCode;
 pub mod calibrate;
 pub mod damage_spec;
 pub mod replay;
+pub mod run;
 pub mod simulate;
 
 /// Exit code for a configuration error (bad site file, bad flags).
@@ -26,6 +27,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run the monitoring daemon (default: the built-in simulator, accelerated; the database in
+    /// ./data/bridgewatch.db; the API on 127.0.0.1:8080).
+    Run(run::RunArgs),
     /// Play synthetic traffic over a site with the built-in VBI simulator and record it to MCAP.
     Simulate(simulate::SimulateArgs),
     /// Influence lines from a recording of calibration trucks of known axle loads.
@@ -39,6 +43,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     init_tracing();
     let result = match cli.command {
+        Command::Run(args) => run::run(args).map(|()| None),
         Command::Simulate(args) => simulate::run(args).map(|()| None),
         Command::Calibrate(args) => calibrate::run(args).map(|()| None),
         Command::Replay(args) => replay::run(args),

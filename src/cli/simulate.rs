@@ -51,6 +51,14 @@ pub struct SimulateArgs {
     /// Mean vehicles per day over all lanes (overrides the site file).
     #[arg(long, value_name = "N")]
     pub vehicles_per_day: Option<f64>,
+    /// Play a logger instead of writing a file: listen on HOST:PORT and send the blocks over
+    /// the TCP feed (docs/tcp-feed.md) to whichever `bridgewatch run --tcp` connects.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub tcp: Option<String>,
+    /// Pace of `--tcp`: data seconds per wall second (1 = real time, as a logger; 0 = as fast
+    /// as the client reads).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
 }
 
 /// Apply the command-line overrides to the site's simulator section and validate again.
@@ -128,6 +136,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         .context("setting up the simulator")?
         .until_ns(end_ns);
 
+    if let Some(addr) = &args.tcp {
+        return play_logger(&site, sim, addr, args.speed);
+    }
     let mut rec = McapRecorder::create_file(&args.out, &site)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let bar = progress_bar(duration_s);
@@ -165,6 +176,45 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// `--tcp`: serve the simulated stream as a logger would, paced to `speed`.
+fn play_logger(
+    site: &Site,
+    sim: impl Iterator<Item = SourceItem>,
+    addr: &str,
+    speed: f64,
+) -> anyhow::Result<()> {
+    if !(speed.is_finite() && speed >= 0.0) {
+        anyhow::bail!("--speed must be ≥ 0, got {speed}");
+    }
+    let rt = tokio::runtime::Runtime::new()?;
+    let hello = serde_json::json!({ "site": site.name, "sample_rate_hz": site.sample_rate_hz });
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("cannot listen on {addr}"))?;
+        tracing::info!(%addr, speed, "playing a logger on the TCP feed");
+        eprintln!("serving the simulated logger feed on {addr} (Ctrl-C to stop)");
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s2 = stop.clone();
+        tokio::spawn(async move {
+            let _ = tokio::signal::ctrl_c().await;
+            s2.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        let mut pacer = crate::daemon::source::Pacer::new(speed);
+        let paced = sim.take_while(move |item| match item {
+            SourceItem::Block(b) => pacer.wait(b.start_ns, &stop),
+            _ => true,
+        });
+        // The pacer sleeps on this thread between blocks; the feed has one client at a time.
+        let sent = tokio::task::block_in_place(|| {
+            tokio::runtime::Handle::current()
+                .block_on(crate::ingest::tcp::serve(&listener, paced, hello))
+        })?;
+        eprintln!("sent {sent} items");
+        anyhow::Ok(())
+    })
 }
 
 /// A progress bar over simulated seconds with an estimate of the time left; hidden when stderr

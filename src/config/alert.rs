@@ -1,4 +1,7 @@
-//! Webhook receivers and delivery policy, as the daemon config embeds them (`[alert]`).
+//! The `[alert]` section of the site file: webhook receivers and their delivery policy.
+//!
+//! Plain configuration (the `alert` room's dispatcher reads it); it lives in `config` so that one
+//! file describes a whole installation and is validated in one place.
 
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -73,6 +76,32 @@ fn default_breaker_failures() -> u32 {
 }
 fn default_breaker_cooldown_ms() -> u64 {
     60_000
+}
+
+impl AlertConfig {
+    /// Problems with the receivers, each with its path.
+    pub fn validate(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut names = std::collections::BTreeSet::new();
+        for (i, r) in self.receivers.iter().enumerate() {
+            let path = format!("alert.receivers[{i}]");
+            if r.name.trim().is_empty() {
+                out.push(format!("{path}.name must not be empty"));
+            } else if !names.insert(r.name.clone()) {
+                out.push(format!("{path}.name '{}' is used twice", r.name));
+            }
+            if !(r.url.starts_with("http://") || r.url.starts_with("https://")) {
+                out.push(format!(
+                    "{path}.url must start with http:// or https://, got '{}'",
+                    r.url
+                ));
+            }
+            if r.timeout_ms == 0 {
+                out.push(format!("{path}.timeout_ms must be positive"));
+            }
+        }
+        out
+    }
 }
 
 impl Receiver {

@@ -23,6 +23,10 @@ pub struct SiteFile {
     pub wim: super::wim::WimConfig,
     #[serde(default)]
     pub monitor: super::MonitorConfig,
+    #[serde(default)]
+    pub alert: super::alert::AlertConfig,
+    #[serde(default)]
+    pub daemon: super::daemon::DaemonConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -408,6 +412,12 @@ impl SiteFile {
         for msg in self.wim.validate() {
             p.0.push(msg);
         }
+        for msg in self.alert.validate() {
+            p.0.push(msg);
+        }
+        for msg in self.daemon.validate() {
+            p.0.push(msg);
+        }
         for msg in self.monitor.validate() {
             p.push("monitor", msg);
         }
@@ -443,6 +453,8 @@ impl SiteFile {
             simulator: self.simulator.clone(),
             wim: self.wim.clone(),
             monitor: self.monitor.clone(),
+            alert: self.alert.clone(),
+            daemon: self.daemon.clone(),
         })
     }
 }

@@ -6,6 +6,8 @@
 //! units that the rest of the crate uses. Every problem is reported with the path of the field
 //! and what is wrong, and all problems are reported at once.
 
+pub mod alert;
+pub mod daemon;
 pub mod file;
 pub mod monitor;
 pub mod quantity;
@@ -169,6 +171,10 @@ pub struct Site {
     pub wim: WimConfig,
     /// The damage indicators and alarm rules (defaults when the file has no `[monitor]` section).
     pub monitor: MonitorConfig,
+    /// Webhook receivers (none when the file has no `[alert]` section).
+    pub alert: alert::AlertConfig,
+    /// What `bridgewatch run` ingests, where it stores and serves (defaults without `[daemon]`).
+    pub daemon: daemon::DaemonConfig,
 }
 
 impl Site {

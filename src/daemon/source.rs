@@ -1,0 +1,246 @@
+//! The daemon's sources: the built-in simulator, an MCAP recording, or a live TCP feed, each
+//! delivering [`SourceItem`]s into one bounded channel.
+//!
+//! The channel is a `std::sync::mpsc::sync_channel`: a source that runs ahead of the weighing
+//! stage blocks on `send` (back-pressure), nothing is dropped. The simulator and the replay are
+//! paced by [`Pacer`] — real time, accelerated, or as fast as possible. The TCP client already
+//! reconnects with backoff and reports lost blocks (docs/tcp-feed.md); lost blocks are counted as
+//! drops. Every source stops promptly when the shared stop flag is set.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
+use std::time::{Duration, Instant};
+
+use crate::config::Site;
+use crate::config::daemon::SourceKind;
+use crate::ingest::mcap::McapSource;
+use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
+use crate::model::{NS_PER_S, SourceItem};
+use crate::vbi::damage::DamageSchedule;
+use crate::vbi::sim::Simulator;
+use crate::vbi::traffic::TrafficGenerator;
+
+/// What a source sends.
+#[derive(Debug)]
+pub enum SourceMsg {
+    Item(SourceItem),
+    /// `n` blocks were lost upstream (TCP feed gap).
+    Lost(u64),
+    /// The source has ended (a recording was read to its end, or it failed); the reason says why.
+    Ended(String),
+}
+
+/// Holds data time to wall time: a block of data time `t` is released at
+/// `wall0 + (t − t0) / speed`. Speed 0 releases everything at once.
+pub struct Pacer {
+    speed: f64,
+    origin: Option<(Instant, i64)>,
+}
+
+impl Pacer {
+    pub fn new(speed: f64) -> Self {
+        Self {
+            speed,
+            origin: None,
+        }
+    }
+
+    /// Waits until data time `t_ns` is due; returns false if `stop` was set meanwhile.
+    pub fn wait(&mut self, t_ns: i64, stop: &AtomicBool) -> bool {
+        if self.speed <= 0.0 {
+            return !stop.load(Ordering::Relaxed);
+        }
+        let (wall0, t0) = *self.origin.get_or_insert((Instant::now(), t_ns));
+        let due = wall0 + Duration::from_secs_f64(((t_ns - t0) as f64 / 1e9 / self.speed).max(0.0));
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            let now = Instant::now();
+            if now >= due {
+                return true;
+            }
+            std::thread::sleep((due - now).min(Duration::from_millis(100)));
+        }
+    }
+}
+
+/// Where the simulator continues after a restart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimulatorResume {
+    /// Start of the first run of this database's simulation, s since epoch (damage schedules are
+    /// relative to it).
+    pub origin_unix_s: i64,
+    /// Start time of the next block to produce, s since epoch.
+    pub next_block_unix_s: i64,
+}
+
+/// The simulator's site, seed and damage for a run that continues at `resume`: the simulation
+/// clock starts at the resume point, damage scenarios keep their times relative to the origin,
+/// and the seed is varied with the resume point so that a restart does not replay the same
+/// traffic.
+pub fn simulator_for_resume(site: &Site, seed: u64, resume: SimulatorResume) -> (Site, u64) {
+    let mut site = site.clone();
+    let shift = (resume.next_block_unix_s - resume.origin_unix_s) as f64;
+    site.simulator.environment.start_unix_s = resume.next_block_unix_s;
+    for d in &mut site.simulator.damage {
+        d.start_s -= shift;
+    }
+    let seed = if shift > 0.0 {
+        seed ^ (resume.next_block_unix_s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+    } else {
+        seed
+    };
+    (site, seed)
+}
+
+/// Starts the configured source on its own thread.
+pub fn spawn(
+    kind: SourceKind,
+    site: &Site,
+    resume: SimulatorResume,
+    tx: SyncSender<SourceMsg>,
+    stop: Arc<AtomicBool>,
+    runtime: tokio::runtime::Handle,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    let site = site.clone();
+    let cfg = site.daemon.clone();
+    std::thread::Builder::new()
+        .name(format!("source-{kind:?}").to_lowercase())
+        .spawn(move || {
+            let end = match kind {
+                SourceKind::Simulator => {
+                    run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop)
+                }
+                SourceKind::Replay => run_replay(
+                    cfg.replay_path.as_deref().unwrap_or_default(),
+                    cfg.speed,
+                    &tx,
+                    &stop,
+                ),
+                SourceKind::Tcp => run_tcp(
+                    cfg.tcp_address.clone().unwrap_or_default(),
+                    cfg.queue_capacity,
+                    &tx,
+                    &stop,
+                    runtime,
+                ),
+            };
+            let _ = tx.send(SourceMsg::Ended(end));
+        })
+}
+
+fn run_simulator(
+    site: &Site,
+    seed: u64,
+    resume: SimulatorResume,
+    speed: f64,
+    tx: &SyncSender<SourceMsg>,
+    stop: &AtomicBool,
+) -> String {
+    let (site, seed) = simulator_for_resume(site, seed, resume);
+    let traffic = match TrafficGenerator::new(&site, seed) {
+        Ok(t) => t,
+        Err(e) => return format!("simulator traffic: {e}"),
+    };
+    let damage = DamageSchedule::new(&site.simulator.damage);
+    let sim = match Simulator::new(&site, seed, traffic, damage) {
+        Ok(s) => s,
+        Err(e) => return format!("simulator: {e}"),
+    };
+    let mut pacer = Pacer::new(speed);
+    for item in sim {
+        if let SourceItem::Block(b) = &item
+            && !pacer.wait(b.start_ns, stop)
+        {
+            return "stopped".into();
+        }
+        if tx.send(SourceMsg::Item(item)).is_err() {
+            return "stopped".into();
+        }
+    }
+    "the simulation ended".into()
+}
+
+fn run_replay(path: &str, speed: f64, tx: &SyncSender<SourceMsg>, stop: &AtomicBool) -> String {
+    let mut source = match McapSource::open(path) {
+        Ok(s) => s,
+        Err(e) => return format!("cannot open recording {path}: {e}"),
+    };
+    let mut pacer = Pacer::new(speed);
+    for item in source.by_ref() {
+        match item {
+            Ok(item) => {
+                if let SourceItem::Block(b) = &item
+                    && !pacer.wait(b.start_ns, stop)
+                {
+                    return "stopped".into();
+                }
+                if tx.send(SourceMsg::Item(item)).is_err() {
+                    return "stopped".into();
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "skipped a bad item of the recording"),
+        }
+    }
+    match source.end() {
+        Some(end) => format!("recording {path} ended: {end}"),
+        None => format!("recording {path} ended"),
+    }
+}
+
+fn run_tcp(
+    addr: String,
+    capacity: usize,
+    tx: &SyncSender<SourceMsg>,
+    stop: &AtomicBool,
+    runtime: tokio::runtime::Handle,
+) -> String {
+    let options = ClientOptions {
+        channel_capacity: capacity,
+        ..ClientOptions::default()
+    };
+    let (mut rx, handle) = {
+        let _guard = runtime.enter();
+        spawn_client(addr.clone(), options)
+    };
+    let end = loop {
+        if stop.load(Ordering::Relaxed) {
+            break "stopped".to_string();
+        }
+        let ev = runtime
+            .block_on(async { tokio::time::timeout(Duration::from_millis(200), rx.recv()).await });
+        match ev {
+            Err(_) => continue,
+            Ok(None) => break format!("the TCP client for {addr} ended"),
+            Ok(Some(FeedEvent::Item(item))) => {
+                if tx.send(SourceMsg::Item(item)).is_err() {
+                    break "stopped".into();
+                }
+            }
+            Ok(Some(FeedEvent::Gap(g))) => {
+                tracing::warn!(
+                    first_missing = g.first_missing,
+                    count = g.count,
+                    "blocks lost on the feed"
+                );
+                if tx.send(SourceMsg::Lost(g.count)).is_err() {
+                    break "stopped".into();
+                }
+            }
+            Ok(Some(FeedEvent::Connected)) => tracing::info!(%addr, "connected to the logger"),
+            Ok(Some(FeedEvent::Disconnected(why))) => {
+                tracing::warn!(%addr, reason = %why, "logger connection lost; reconnecting")
+            }
+            Ok(Some(FeedEvent::Bad(why))) => tracing::warn!(reason = %why, "bad frame skipped"),
+        }
+    };
+    handle.abort();
+    end
+}
+
+/// Data time of one block, ns.
+pub fn block_ns(site: &Site) -> i64 {
+    site.block_samples as i64 * NS_PER_S / i64::from(site.sample_rate_hz)
+}
