@@ -9,6 +9,7 @@
 // suggested `partial_cmp` form hides that intent.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod analysis;
 pub mod cli;
 pub mod config;
 pub mod ingest;
