@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+pub mod analyze;
 pub mod damage_spec;
 pub mod simulate;
 
@@ -26,6 +27,8 @@ pub struct Cli {
 pub enum Command {
     /// Play synthetic traffic over a site with the built-in VBI simulator and record it to MCAP.
     Simulate(simulate::SimulateArgs),
+    /// Time–frequency (CWT) and EMD analysis of one recorded event: JSON and SVG plots.
+    Analyze(analyze::AnalyzeArgs),
 }
 
 /// Parse the command line and run it.
@@ -34,6 +37,7 @@ pub fn main() -> ExitCode {
     init_tracing();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
+        Command::Analyze(args) => analyze::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
