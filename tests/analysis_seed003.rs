@@ -189,12 +189,13 @@ fn failure_cases_table() {
         zone: (3.6, 3.8),
         noise_mps2: NOISE,
     };
-    eprintln!("road | v m/s | loss | zone m | noise m/s² | x* m | detected | peak/σ̂");
+    eprintln!("road | t | v m/s | loss | zone m | noise m/s² | x* m | detected | peak/σ̂");
     let row = |c: Case| {
         let (x, det, r) = run(&c);
         eprintln!(
-            "{} | {} | {:.0} % | {:.1}–{:.1} | {:.0e} | {} | {} | {:.1}",
+            "{} | {} | {} | {:.0} % | {:.1}–{:.1} | {:.0e} | {} | {} | {:.1}",
             c.road,
+            c.mass_t,
             c.v,
             c.loss * 100.0,
             c.zone.0,
@@ -225,6 +226,18 @@ fn failure_cases_table() {
             ..base
         });
     }
+    // The default site's accelerometer noise (0.005 m/s², config/simulator.rs) and a heavier
+    // vehicle on the class-A road (seed-003 §4.3: 50 t found 30 % there).
+    row(Case {
+        noise_mps2: 5e-3,
+        loss: 0.5,
+        ..base
+    });
+    row(Case {
+        road: "A",
+        mass_t: 50.0,
+        ..base
+    });
     let (xa0, _) = row(Case {
         road: "A",
         loss: 0.0,

@@ -13,7 +13,7 @@
 //!    first axle is on the bridge (the vehicle's mass lowers the bridge frequency while it is
 //!    on, and that is the oscillation to null).
 //! 2. Moving average over one period `P = fs/f_dom`: by default over the exact, non-integer
-//!    period ([`fractional_moving_average`]; the paper's rounded span `N = round(P)` leaves
+//!    period ([`crate::signal::emd::fractional_moving_average`]; the paper's rounded span `N = round(P)` leaves
 //!    2.8 % of the tone for P = 15.56), and applied `passes` = 2 times (a triangular window:
 //!    the residual of the tone, whose frequency drifts as the vehicle moves, is squared). The
 //!    input is the on-bridge window of the first axle, `[t_entry, t_entry + L/v]`, widened by
@@ -42,7 +42,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{AnalysisError, Crossing};
-use crate::signal::emd::{EmdParams, emd, period_moving_average};
+use crate::signal::emd::{EmdParams, emd, fractional_moving_average, period_moving_average};
 use crate::signal::parabolic_vertex;
 
 /// Settings of the damage locator.
@@ -68,7 +68,7 @@ pub struct DamageLocatorParams {
     /// Half-width of the zone around the sensor excluded from the search, m (0: none).
     pub sensor_exclusion_m: f64,
     /// Average over the exact (non-integer) period `fs/f_dom` instead of its rounded span
-    /// ([`fractional_moving_average`]).
+    /// ([`crate::signal::emd::fractional_moving_average`]).
     pub fractional_span: bool,
     /// Number of moving-average passes (seed-003: 1; 2 here, docs/analysis.md).
     pub passes: usize,
@@ -153,34 +153,6 @@ pub fn robust_sigma(x: &[f64]) -> f64 {
     let m = median(x);
     let dev: Vec<f64> = x.iter().map(|v| (v - m).abs()).collect();
     1.4826 * median(&dev)
-}
-
-/// Moving average over a non-integer `period` (samples), with the same output length and
-/// alignment as the trailing average over `span` samples: output `k` is the mean of a box of
-/// width `period` centred on input `k + (span − 1)/2`, each sample weighted by the overlap of
-/// its cell `[i − ½, i + ½]` with the box (so the weights sum to `period`, the end samples
-/// fractionally). A sinusoid of period `period` then averages to (nearly) zero, where the
-/// rounded span leaves `|sin(πN/P)/(N sin(π/P))|` of it (2.8 % for P = 15.56, N = 16).
-pub fn fractional_moving_average(x: &[f64], period: f64, span: usize) -> Vec<f64> {
-    let n = x.len();
-    let n_out = (n + 1).saturating_sub(span);
-    let centre_off = (span as f64 - 1.0) / 2.0;
-    let half = 0.5 * period;
-    (0..n_out)
-        .map(|k| {
-            let (a, b) = (k as f64 + centre_off - half, k as f64 + centre_off + half);
-            let lo = (a - 0.5).floor().max(0.0) as usize;
-            let hi = ((b + 0.5).ceil() as usize).min(n - 1);
-            let (mut acc, mut w) = (0.0, 0.0);
-            for (i, v) in x.iter().enumerate().take(hi + 1).skip(lo) {
-                let c = i as f64;
-                let overlap = ((c + 0.5).min(b) - (c - 0.5).max(a)).max(0.0);
-                acc += overlap * v;
-                w += overlap;
-            }
-            if w > 0.0 { acc / w } else { 0.0 }
-        })
-        .collect()
 }
 
 /// Run seed-003's locator on acceleration `acc` sampled at `fs_hz` (module docs).

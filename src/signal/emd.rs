@@ -21,6 +21,11 @@
 //!   most `max_sifts` sifts.
 //! - Decomposition stops when the residue has fewer than 3 extrema, or after `max_imfs` IMFs.
 //!
+//! - Pre-filter: seed-003's trailing moving average over one period of the dominant frequency
+//!   ([`period_moving_average`], span rounded to whole samples as in the paper) and
+//!   [`fractional_moving_average`] over the exact non-integer period (used by
+//!   `analysis::damage`).
+//!
 //! Everything is deterministic; `Σ IMFs + residue` reproduces the input to round-off.
 
 use super::spectrum::dominant_frequency;
@@ -382,6 +387,34 @@ pub fn trailing_moving_average(x: &[f64], span: usize) -> Result<Vec<f64>> {
     Ok(y)
 }
 
+/// Moving average over a non-integer `period` (samples), with the same output length and
+/// alignment as the trailing average over `span` samples: output `k` is the mean of a box of
+/// width `period` centred on input `k + (span − 1)/2`, each sample weighted by the overlap of
+/// its cell `[i − ½, i + ½]` with the box (so the weights sum to `period`, the end samples
+/// fractionally). A sinusoid of period `period` then averages to (nearly) zero, where the
+/// rounded span leaves `|sin(πN/P)/(N sin(π/P))|` of it (2.8 % for P = 15.56, N = 16).
+pub fn fractional_moving_average(x: &[f64], period: f64, span: usize) -> Vec<f64> {
+    let n = x.len();
+    let n_out = (n + 1).saturating_sub(span);
+    let centre_off = (span as f64 - 1.0) / 2.0;
+    let half = 0.5 * period;
+    (0..n_out)
+        .map(|k| {
+            let (a, b) = (k as f64 + centre_off - half, k as f64 + centre_off + half);
+            let lo = (a - 0.5).floor().max(0.0) as usize;
+            let hi = ((b + 0.5).ceil() as usize).min(n - 1);
+            let (mut acc, mut w) = (0.0, 0.0);
+            for (i, v) in x.iter().enumerate().take(hi + 1).skip(lo) {
+                let c = i as f64;
+                let overlap = ((c + 0.5).min(b) - (c - 0.5).max(a)).max(0.0);
+                acc += overlap * v;
+                w += overlap;
+            }
+            if w > 0.0 { acc / w } else { 0.0 }
+        })
+        .collect()
+}
+
 /// Output of [`period_moving_average`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeriodAverage {
@@ -573,5 +606,45 @@ mod tests {
             let t = (k as f64 + p.offset_samples) / fs;
             assert!((v - 0.2 * t).abs() < 1e-12, "k {k}: {v}");
         }
+    }
+
+    #[test]
+    fn fractional_average_nulls_a_tone_of_non_integer_period() {
+        // 32.9 Hz at 512 Hz: P = 15.562 samples. The rounded span N = 16 passes
+        // |sin(πN/P)/(N sin(π/P))| = 2.8 % of the tone (closed form of the boxcar's response).
+        // The cell-overlap box of width P has its continuous null exactly at 1/P; only the
+        // aliases of the sampled weights remain, of order |sin(πP)|/(πP)·|sinc(1 + 1/P)| ≲ 0.2 %
+        // (measured 0.034 %).
+        // Asserted: < 0.5 % of the amplitude away from the ends, and the ramp kept exactly
+        // (a symmetric average of a linear function is its centre value).
+        let fs = 512.0;
+        let f = 32.9;
+        let p = fs / f;
+        let x: Vec<f64> = (0..2048)
+            .map(|i| {
+                let t = i as f64 / fs;
+                (2.0 * PI * f * t).sin() + 0.5 * t
+            })
+            .collect();
+        let n = 16usize;
+        let frac = fractional_moving_average(&x, p, n);
+        let whole = trailing_moving_average(&x, n).unwrap();
+        assert_eq!(frac.len(), whole.len());
+        let ramp = |k: usize| 0.5 * (k as f64 + (n as f64 - 1.0) / 2.0) / fs;
+        let worst = |y: &[f64]| {
+            y.iter()
+                .enumerate()
+                .skip(n)
+                .take(y.len() - 2 * n)
+                .map(|(k, v)| (v - ramp(k)).abs())
+                .fold(0.0f64, f64::max)
+        };
+        let expect_whole = ((PI * n as f64 / p).sin() / (n as f64 * (PI / p).sin())).abs();
+        assert!(
+            (worst(&whole) / expect_whole - 1.0).abs() < 0.02,
+            "{}",
+            worst(&whole)
+        );
+        assert!(worst(&frac) < 5e-3, "{}", worst(&frac));
     }
 }
