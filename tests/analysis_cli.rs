@@ -72,8 +72,10 @@ fn analyze_writes_json_and_plots_of_one_event() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("analysis.json")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(out.join("analysis.json")).unwrap();
+    // The file reads back as the room's type (what the API will serve).
+    let _: bridgewatch::analysis::EventAnalysis = serde_json::from_str(&text).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(j["sample_rate_hz"].as_f64(), Some(512.0));
     // Kinematics against the ground truth of the nearest simulated vehicle: entry time within
     // 20 ms and speed within 3 % (the B-WIM engine's FAD timing; docs/wim.md reports < 1 %).

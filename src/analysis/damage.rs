@@ -104,14 +104,19 @@ pub struct DamageLocation {
     /// Time of that peak, s from the first sample of the record.
     pub peak_time_s: Option<f64>,
     /// IMF-1 value at the peak (units of the input).
+    #[serde(with = "super::nan_as_null")]
     pub peak_value: f64,
     /// Robust noise scale 1.4826·MAD of IMF 1 in the search zone.
+    #[serde(with = "super::nan_as_null")]
     pub noise_sigma: f64,
     /// `kappa · noise_sigma`.
+    #[serde(with = "super::nan_as_null")]
     pub threshold: f64,
     /// `peak_value / noise_sigma`.
+    #[serde(with = "super::nan_as_null")]
     pub peak_to_noise: f64,
     /// Dominant frequency used for the moving average, Hz.
+    #[serde(with = "super::nan_as_null")]
     pub dominant_freq_hz: f64,
     /// Moving-average span, samples.
     pub span_samples: usize,

@@ -56,7 +56,8 @@ impl FrequencyTrackParams {
 pub struct FrequencyTrack {
     /// Empty-bridge frequency the shift is measured against, Hz.
     pub reference_hz: f64,
-    /// Ridge frequency at every sample, Hz (NaN where the map has no energy).
+    /// Ridge frequency at every sample, Hz (NaN where the map has no energy; `null` in JSON).
+    #[serde(with = "super::nan_as_null::vec")]
     pub ridge_hz: Vec<f64>,
     /// Ridge at the time the vehicle centre is at mid-span (median over the window), Hz.
     pub midspan_hz: Option<f64>,

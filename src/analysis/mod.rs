@@ -23,6 +23,44 @@ use crate::signal::SignalError;
 pub use damage::{DamageAnalysis, DamageLocation, DamageLocatorParams, locate_damage};
 pub use frequency::{FrequencyAnalysis, FrequencyTrack, FrequencyTrackParams, track_frequency};
 
+/// Serde for `f64` fields that may hold NaN ("no value"): NaN is written as `null` (JSON has no
+/// NaN) and `null` reads back as NaN, so an [`EventAnalysis`] survives a JSON round trip.
+pub mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    /// The same for a `Vec<f64>`.
+    pub mod vec {
+        use serde::{Deserialize, Deserializer, Serializer, ser::SerializeSeq};
+
+        pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+            let mut seq = s.serialize_seq(Some(v.len()))?;
+            for x in v {
+                seq.serialize_element(&Some(*x).filter(|x| x.is_finite()))?;
+            }
+            seq.end()
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+            Ok(Vec::<Option<f64>>::deserialize(d)?
+                .into_iter()
+                .map(|x| x.unwrap_or(f64::NAN))
+                .collect())
+        }
+    }
+}
+
 /// Everything that can go wrong in the `analysis` room.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum AnalysisError {
@@ -223,4 +261,47 @@ pub fn analyze_signals(
         crossing,
         params,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    /// A 33 Hz decaying tone after 0.5 s of silence: the analysis serialises to JSON and reads
+    /// back to the same JSON, NaN ("no value", as an empty map column gives) ↔ `null`, and the
+    /// decimated map keeps at most `map_columns` columns.
+    #[test]
+    fn event_analysis_round_trips_through_json() {
+        let fs = 512.0;
+        let acc: Vec<f64> = (0..2048)
+            .map(|i| {
+                let t = i as f64 / fs - 0.5;
+                if t < 0.0 {
+                    0.0
+                } else {
+                    (-2.0 * t).exp() * (2.0 * PI * 33.0 * t).sin() + 0.1 * t
+                }
+            })
+            .collect();
+        let crossing = Crossing {
+            entry_s: 0.6,
+            speed_mps: 10.0,
+            bridge_length_m: 6.0,
+            sensor_x_m: 3.0,
+            wheelbase_m: 0.0,
+        };
+        let mut params = AnalysisParams::for_bridge(33.0, fs);
+        params.frequency.pad_s = 0.0;
+        let mut a = analyze_event(&acc, fs, 7, crossing, &params).unwrap();
+        a.frequency.ridge_hz[0] = f64::NAN;
+        a.damage.noise_sigma = f64::NAN;
+        assert!(a.energy_map.times_s.len() <= 256);
+        let json = serde_json::to_string(&a).unwrap();
+        let back: EventAnalysis = serde_json::from_str(&json).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), json);
+        assert!(back.frequency.ridge_hz[0].is_nan() && back.damage.noise_sigma.is_nan());
+        assert!(json.contains("\"noise_sigma\":null"));
+        assert!(analyze_event(&[], fs, 0, crossing, &params).is_err());
+    }
 }
