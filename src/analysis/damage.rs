@@ -106,7 +106,8 @@ pub struct DamageLocation {
     /// IMF-1 value at the peak (units of the input).
     #[serde(with = "super::nan_as_null")]
     pub peak_value: f64,
-    /// Robust noise scale 1.4826·MAD of IMF 1 in the search zone.
+    /// Robust noise scale 1.4826·MAD of IMF 1 over the trimmed window less its end exclusions
+    /// and less one span either side of the peak.
     #[serde(with = "super::nan_as_null")]
     pub noise_sigma: f64,
     /// `kappa · noise_sigma`.
@@ -171,10 +172,13 @@ pub fn locate_damage(
     if !(params.kappa > 0.0)
         || !(params.end_exclusion_periods >= 0.0)
         || !(params.trim_periods >= 0.0)
+        || !(0.0..0.5).contains(&params.support_zone_fraction)
     {
         return Err(AnalysisError::InvalidParameter {
             name: "kappa",
-            reason: "kappa must be > 0 and end_exclusion_periods ≥ 0".into(),
+            reason:
+                "need kappa > 0, trim and end exclusions ≥ 0, support_zone_fraction in [0, 0.5)"
+                    .into(),
         });
     }
     let band = params
