@@ -12,14 +12,13 @@
 pub mod analysis;
 pub mod cli;
 pub mod config;
+pub mod daemon;
 pub mod ingest;
 pub mod model;
 pub mod monitor;
 pub mod signal;
 pub mod vbi;
 pub mod wim;
-// The durable shell rooms; behind the `store` feature until verified (see docs/storage.md).
-#[cfg(feature = "store")]
+// The durable shell rooms: SQLite repository and webhook dispatcher.
 pub mod alert;
-#[cfg(feature = "store")]
 pub mod store;
