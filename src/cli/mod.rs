@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+pub mod analyze;
 pub mod calibrate;
 pub mod damage_spec;
 pub mod replay;
@@ -36,6 +37,8 @@ pub enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Weigh every vehicle of a recording and store the records in SQLite.
     Replay(replay::ReplayArgs),
+    /// Time–frequency (CWT) and EMD analysis of one recorded event: JSON and SVG plots.
+    Analyze(analyze::AnalyzeArgs),
 }
 
 /// Parse the command line and run it.
@@ -47,6 +50,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args).map(|()| None),
         Command::Calibrate(args) => calibrate::run(args).map(|()| None),
         Command::Replay(args) => replay::run(args),
+        Command::Analyze(args) => analyze::run(args).map(|()| None),
     };
     match result {
         Ok(None) => ExitCode::SUCCESS,
