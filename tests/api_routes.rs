@@ -234,6 +234,7 @@ const ROUTES: &[(&str, &str)] = &[
     ("get", "/api/v1/vehicles"),
     ("get", "/api/v1/vehicles/counts"),
     ("get", "/api/v1/vehicles/{id}"),
+    ("get", "/api/v1/vehicles/{id}/analysis"),
     ("get", "/api/v1/rejected"),
     ("get", "/api/v1/indicators"),
     ("get", "/api/v1/indicators/history"),

@@ -13,6 +13,7 @@
 
 pub mod damage;
 pub mod frequency;
+pub mod site;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -22,6 +23,7 @@ use crate::signal::SignalError;
 
 pub use damage::{DamageAnalysis, DamageLocation, DamageLocatorParams, locate_damage};
 pub use frequency::{FrequencyAnalysis, FrequencyTrack, FrequencyTrackParams, track_frequency};
+pub use site::analysis_for;
 
 /// Serde for `f64` fields that may hold NaN ("no value"): NaN is written as `null` (JSON has no
 /// NaN) and `null` reads back as NaN, so an [`EventAnalysis`] survives a JSON round trip.
@@ -74,6 +76,9 @@ pub enum AnalysisError {
     /// The event has no acceleration signal.
     #[error("the event has no acceleration signal")]
     NoAcceleration,
+    /// The site cannot be analysed (no acceleration source, no bridge model).
+    #[error("site: {0}")]
+    Site(String),
 }
 
 /// The kinematics of one crossing, relative to the record being analysed.

@@ -48,6 +48,7 @@ pub fn router(state: AppState) -> Router {
         .route("/vehicles", get(vehicles::list))
         .route("/vehicles/counts", get(vehicles::counts))
         .route("/vehicles/{id}", get(vehicles::one))
+        .route("/vehicles/{id}/analysis", get(vehicles::analysis))
         .route("/rejected", get(vehicles::rejected))
         .route("/indicators", get(indicators::snapshot))
         .route("/indicators/history", get(indicators::history))

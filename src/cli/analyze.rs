@@ -13,11 +13,10 @@ use clap::Args;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
-use crate::analysis::{AnalysisParams, EventAnalysis, analyze_signals};
+use crate::analysis::EventAnalysis;
 use crate::config::Site;
 use crate::ingest::mcap::McapSource;
 use crate::model::{EventSignals, SourceItem, VehicleRecord};
-use crate::vbi::beam::Beam;
 use crate::wim::{WimEngine, WimOutput};
 
 #[derive(Debug, Args)]
@@ -39,52 +38,13 @@ pub struct AnalyzeArgs {
     pub out: PathBuf,
 }
 
-/// The empty-bridge first frequency of the site's model and the analysis settings around it.
-pub fn params_for_site(site: &Site) -> anyhow::Result<AnalysisParams> {
-    let beam = Beam::new(&site.bridge, None).context("bridge model")?;
-    let modal = beam
-        .modal(1.0, site.bridge.damping_ratio, site.bridge.damping_modes)
-        .context("bridge modes")?;
-    let f1 = *modal
-        .frequencies_hz()
-        .first()
-        .context("bridge model has no mode")?;
-    Ok(AnalysisParams::for_bridge(
-        f1,
-        f64::from(site.sample_rate_hz),
-    ))
-}
-
-/// Position of the lane's acceleration source channel (where the analysed signal comes from).
-pub fn sensor_x_m(site: &Site, lane: u8) -> anyhow::Result<f64> {
-    let src = site
-        .wim
-        .accel_sources
-        .iter()
-        .find(|a| a.lane == lane)
-        .with_context(|| format!("lane {lane} has no acceleration source in the site's [wim]"))?;
-    let ch = site
-        .channels
-        .iter()
-        .find(|c| c.id == src.channel)
-        .with_context(|| {
-            format!(
-                "acceleration source channel {} not in the site",
-                src.channel
-            )
-        })?;
-    Ok(ch.x_m)
-}
-
-/// The analysis of one event of `site` (the same call for a recording or the database).
+/// The analysis of one event of `site` (see [`crate::analysis::site::analysis_for`]).
 pub fn analysis_for(
     site: &Site,
     record: &VehicleRecord,
     signals: &EventSignals,
 ) -> anyhow::Result<EventAnalysis> {
-    let params = params_for_site(site)?;
-    let x_s = sensor_x_m(site, record.lane)?;
-    analyze_signals(signals, record, site.bridge.length_m(), x_s, &params)
+    crate::analysis::analysis_for(site, record, signals)
         .map_err(|e| anyhow::anyhow!("analysing the event at {} ns: {e}", record.time_ns))
 }
 

@@ -171,9 +171,14 @@ pub struct Site {
     pub wim: WimConfig,
     /// The damage indicators and alarm rules (defaults when the file has no `[monitor]` section).
     pub monitor: MonitorConfig,
-    /// Webhook receivers (none when the file has no `[alert]` section).
+    /// Webhook receivers (none when the file has no `[alert]` section). Never serialised with the
+    /// site: it holds the receivers' HMAC secrets, and the site goes into every recording and
+    /// the API's `/site`.
+    #[serde(skip)]
     pub alert: alert::AlertConfig,
     /// What `bridgewatch run` ingests, where it stores and serves (defaults without `[daemon]`).
+    /// Installation detail, not a property of the bridge: not serialised with the site.
+    #[serde(skip)]
     pub daemon: daemon::DaemonConfig,
 }
 

@@ -103,3 +103,36 @@ fn all_problems_are_reported_at_once() {
         .replace("damping_ratio = 0.03", "damping_ratio = 0.9");
     assert!(problems(&t).len() >= 2);
 }
+
+#[test]
+fn daemon_and_alert_sections_validate_and_stay_out_of_the_serialised_site() {
+    let t = format!(
+        "{}\n[daemon]\nspeed = 10\nlisten = \"127.0.0.1:9999\"\n\n[[alert.receivers]]\nname = \"ops\"\nurl = \"https://example.org/hook\"\nsecret = \"s3cret\"\n",
+        default_text()
+    );
+    let site = Site::from_toml(&t, "x.toml").unwrap();
+    assert_eq!(site.daemon.speed, 10.0);
+    assert_eq!(site.daemon.listen, "127.0.0.1:9999");
+    assert_eq!(site.alert.receivers[0].secret.as_deref(), Some("s3cret"));
+    // The site goes into every recording and the API: never the webhook secret.
+    let json = serde_json::to_string(&site).unwrap();
+    assert!(
+        !json.contains("s3cret") && !json.contains("\"daemon\""),
+        "{json}"
+    );
+
+    let bad = format!(
+        "{}\n[daemon]\nspeed = -1\nsource = \"replay\"\nlisten = \"nowhere\"\n\n[[alert.receivers]]\nname = \"a\"\nurl = \"ftp://x\"\n\n[[alert.receivers]]\nname = \"a\"\nurl = \"http://x\"\n",
+        default_text()
+    );
+    let p = problems(&bad);
+    for needle in [
+        "daemon.speed",
+        "daemon.replay_path is required",
+        "daemon.listen",
+        "must start with http",
+        "used twice",
+    ] {
+        assert!(p.iter().any(|m| m.contains(needle)), "{needle}: {p:?}");
+    }
+}

@@ -261,6 +261,33 @@ pub async fn one(
     }))
 }
 
+/// `GET /api/v1/vehicles/{id}/analysis`: the CWT, EMD and damage-location analysis of the
+/// vehicle's event (`docs/analysis.md`), the same as `bridgewatch analyze` writes as JSON.
+pub async fn analysis(
+    State(st): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<crate::analysis::EventAnalysis>, ApiError> {
+    let (vehicle, signals) = st
+        .store
+        .vehicle(id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no vehicle with id {id}")))?;
+    let signals = signals.ok_or_else(|| {
+        ApiError::NotFound(format!(
+            "vehicle {id} has no stored event signals to analyse"
+        ))
+    })?;
+    let site = st.site.clone();
+    // A few milliseconds of numeric work: off the async workers.
+    let out = tokio::task::spawn_blocking(move || {
+        crate::analysis::analysis_for(&site, &vehicle.record, &signals)
+    })
+    .await
+    .map_err(|e| ApiError::Internal(format!("the analysis task failed: {e}")))?;
+    out.map(Json)
+        .map_err(|e| ApiError::Unprocessable(format!("vehicle {id} cannot be analysed: {e}")))
+}
+
 /// A `from`/`to` time range.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
