@@ -212,12 +212,14 @@ pub async fn run(
     };
 
     // Shutdown: stop the source; everything downstream drains.
+    let (down_tx, mut down_rx) = watch::channel(false);
     {
         let stop = stop.clone();
         tokio::spawn(async move {
             shutdown.await;
             tracing::info!("shutting down: draining the pipeline");
             stop.store(true, Ordering::Relaxed);
+            let _ = down_tx.send(true);
         });
     }
 
@@ -227,10 +229,19 @@ pub async fn run(
     let snapshot_every_ns = (cfg.snapshot_interval_s * 1e9) as i64;
     let mut ready = false;
     let mut recent_truths = std::collections::VecDeque::new();
+    // Open while the weighing stage runs; after the source ends the API keeps serving (and
+    // commands are still answered) until the shutdown signal.
+    let mut pipeline_open = true;
     loop {
         tokio::select! {
-            msg = batch_rx.recv() => {
-                let Some(msg) = msg else { break };
+            msg = batch_rx.recv(), if pipeline_open => {
+                let Some(msg) = msg else {
+                    pipeline_open = false;
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    continue;
+                };
                 match msg {
                     WriterMsg::SourceEnded(why) => {
                         tracing::warn!(reason = %why, "the source ended; the API keeps serving");
@@ -267,6 +278,7 @@ pub async fn run(
             Some(cmd) = cmd_rx.recv() => {
                 handle_command(cmd, &store, &mut monitor, &site, &new_calibration, &live, origin_unix_s).await;
             }
+            _ = down_rx.wait_for(|d| *d), if !pipeline_open => break,
         }
     }
 
