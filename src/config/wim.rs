@@ -59,6 +59,16 @@ pub struct WimConfig {
     pub accel_sg_window: usize,
     /// Acceleration B-WIM source per lane; lanes not listed get no acceleration result.
     pub accel_sources: Vec<AccelSource>,
+    /// An event is another lane's cross-talk when its weighing-sum peak is below this fraction
+    /// of an overlapping lane's and its FAD peaks are weaker relative to that sum.
+    pub cross_talk_ratio: f64,
+    /// Band searched for the first natural frequency in the free vibration after a vehicle, Hz.
+    pub free_vibration_band_hz: [f64; 2],
+    /// Shortest free-vibration record fitted, s.
+    pub free_vibration_min_s: f64,
+    /// An axle the Moses solve gives less than this (or less than 5 % of the heaviest axle) is
+    /// a ghost of the deck's vibration on the FAD sensors and is dropped, N.
+    pub min_axle_load_n: f64,
 }
 
 impl Default for WimConfig {
@@ -93,6 +103,10 @@ impl Default for WimConfig {
                     channel: 14,
                 },
             ],
+            cross_talk_ratio: 0.3,
+            free_vibration_band_hz: [8.0, 80.0],
+            free_vibration_min_s: 0.12,
+            min_axle_load_n: 6.0e3,
         }
     }
 }
@@ -120,6 +134,24 @@ impl WimConfig {
             if !(v.is_finite() && v > 0.0) {
                 p.push(format!("wim.{name}: must be a positive number, got {v}"));
             }
+        }
+        if !(self.cross_talk_ratio > 0.0 && self.cross_talk_ratio < 1.0) {
+            p.push(format!(
+                "wim.cross_talk_ratio: must be in (0, 1), got {}",
+                self.cross_talk_ratio
+            ));
+        }
+        let [lo, hi] = self.free_vibration_band_hz;
+        if !(lo > 0.0 && lo < hi && hi.is_finite()) {
+            p.push(format!(
+                "wim.free_vibration_band_hz: need 0 < low < high, got [{lo}, {hi}]"
+            ));
+        }
+        if !(self.free_vibration_min_s > 0.0 && self.free_vibration_min_s.is_finite()) {
+            p.push(format!(
+                "wim.free_vibration_min_s: must be positive, got {}",
+                self.free_vibration_min_s
+            ));
         }
         if !(0.0..1.0).contains(&self.release_ratio) {
             p.push(format!(

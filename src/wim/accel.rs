@@ -17,16 +17,28 @@
 //! the quasi-static part and a first-order approximation for the dynamic part away from the
 //! calibration speeds (the file records their range).
 
-use super::dsp::sg_second_derivative;
 use super::il::InfluenceLine;
+use crate::signal::savgol::{SavGolParams, SavitzkyGolay};
 use nalgebra::DMatrix;
+
+/// The quadratic Savitzky–Golay second-derivative filter over `window` samples at `fs` Hz
+/// (`signal::savgol`); `None` for a window it cannot build (even, or shorter than 3).
+pub fn differentiator(window: usize, fs: f64) -> Option<SavitzkyGolay> {
+    SavitzkyGolay::new(SavGolParams::new(window, 2), 2, fs).ok()
+}
+
+/// Derived acceleration (strain per s²) of a strain record with a prepared differentiator;
+/// zeros when the record is shorter than the window or holds non-finite samples.
+pub fn derive_with(sg: &SavitzkyGolay, strain: &[f64]) -> Vec<f64> {
+    sg.apply(strain).unwrap_or_else(|_| vec![0.0; strain.len()])
+}
 
 /// Derived acceleration (strain per s²) of a strain record at `fs` Hz.
 pub fn derive(strain: &[f64], window: usize, fs: f64) -> Vec<f64> {
-    sg_second_derivative(strain, window)
-        .into_iter()
-        .map(|v| v * fs * fs)
-        .collect()
+    match differentiator(window, fs) {
+        Some(sg) => derive_with(&sg, strain),
+        None => vec![0.0; strain.len()],
+    }
 }
 
 /// Theoretical acceleration design matrix: SG″ of each column of the static strain line.
@@ -34,14 +46,13 @@ pub fn theoretical_design(
     strain_il: &InfluenceLine,
     first_axle_s: &[f64],
     offsets_m: &[f64],
-    window: usize,
-    fs: f64,
+    sg: &SavitzkyGolay,
 ) -> DMatrix<f64> {
     let n = first_axle_s.len();
     let mut phi = DMatrix::zeros(n, offsets_m.len());
     for (j, d) in offsets_m.iter().enumerate() {
         let col: Vec<f64> = first_axle_s.iter().map(|s| strain_il.at(s - d)).collect();
-        let a = derive(&col, window, fs);
+        let a = derive_with(sg, &col);
         for i in 0..n {
             phi[(i, j)] = a[i];
         }
@@ -97,7 +108,7 @@ mod tests {
         let v = 20.0;
         let fs = 512.0;
         let s: Vec<f64> = (0..300).map(|i| v * i as f64 / fs).collect();
-        let a = theoretical_design(&il, &s, &[0.0], 11, fs);
+        let a = theoretical_design(&il, &s, &[0.0], &differentiator(11, fs).unwrap());
         let b = calibrated_design(&d2, &s, &[0.0], v);
         // Window of 11 samples = 0.43 m, small against the 1 m σ of the bump: the quadratic fit's
         // curvature error is O((w·v/fs)²/σ²) ≈ 1 %; allow 3 % of the peak.

@@ -9,7 +9,9 @@
 //! separation and a dip between neighbours. Axles closer than `group_spacing_m` form a group; the
 //! class code has one digit per group (`113` = single, single, tridem).
 
-use super::dsp::{dma, qualified_peaks, xcorr_lag};
+use crate::signal::filter::moving_average_difference;
+use crate::signal::peaks::{PeakParams, qualified_peaks as signal_peaks};
+use crate::signal::xcorr::{PeakInterpolation, XcorrParams, xcorr_peak};
 
 /// Detector parameters (samples for the windows).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,12 +24,25 @@ pub struct AxleParams {
     pub light_ratio: f64,
     /// Minimum level in multiples of the filtered signal's idle σ.
     pub k_sigma: f64,
-    /// Dip between neighbouring maxima, as a fraction of the lower one.
+    /// A maximum must drop on both sides by `(1 − dip)` × the level it is tested against.
     pub dip: f64,
-    /// Minimum separation of two axles, samples.
+    /// Minimum separation of two axles, samples (before the speed is known).
     pub min_separation: f64,
+    /// Minimum axle spacing over the FAD distance: once the FAD delay is known, axles closer
+    /// than this fraction of it are one axle.
+    pub min_spacing_over_fad: f64,
+    /// A candidate seen on one sensor only is kept when the other sensor's filtered value at the
+    /// expected time reaches this fraction of the light level (checked later by Moses).
+    pub single_sensor_ratio: f64,
     /// Lag search bounds for the FAD pair, samples.
     pub lag_range: (usize, usize),
+}
+
+/// A qualified maximum: fractional position and height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    pub pos: f64,
+    pub height: f64,
 }
 
 /// Axle passage times on the two FAD sensors, in fractional samples of the event.
@@ -39,6 +54,8 @@ pub struct AxleTimes {
     pub uncertain: bool,
     /// Delay FAD1 → FAD2 from the heavy axles, samples.
     pub lag: f64,
+    /// Highest filtered FAD value of the event (the locality measure of [`locality`]).
+    pub top: f64,
 }
 
 fn sigma(x: &[f64]) -> f64 {
@@ -49,9 +66,50 @@ fn sigma(x: &[f64]) -> f64 {
     (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() - 1) as f64).sqrt()
 }
 
-/// The band-passed FAD signal the detector works on.
+/// The band-passed FAD signal the detector works on (`signal::filter`'s moving-average
+/// difference; zeros when the input cannot be filtered).
 pub fn filtered(fad: &[f64], p: &AxleParams) -> Vec<f64> {
-    dma(fad, p.short_window, p.long_window)
+    moving_average_difference(fad, p.short_window, p.long_window)
+        .unwrap_or_else(|_| vec![0.0; fad.len()])
+}
+
+/// Qualified maxima above `level` (`signal::peaks` with a drop of `(1 − dip)·level` on both
+/// sides), thinned so that no two are closer than `min_sep` samples (the higher one stays).
+pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Peak> {
+    let found =
+        signal_peaks(x, PeakParams::new(((1.0 - dip) * level).max(0.0), 0.0)).unwrap_or_default();
+    let mut out: Vec<Peak> = Vec::new();
+    for p in found.into_iter().filter(|p| p.value > level) {
+        let p = Peak {
+            pos: p.position,
+            height: p.value,
+        };
+        match out.last_mut() {
+            Some(last) if p.pos - last.pos < min_sep => {
+                if p.height > last.height {
+                    *last = p;
+                }
+            }
+            _ => out.push(p),
+        }
+    }
+    out
+}
+
+/// Lag of `b` behind `a` (samples, sub-sample by a parabola) maximising their correlation within
+/// `lo..=hi`; `None` when the maximum sits on the window's edge or the signals are empty.
+pub fn xcorr_lag(a: &[f64], b: &[f64], lo: usize, hi: usize) -> Option<f64> {
+    if lo >= hi {
+        return None;
+    }
+    let params = XcorrParams {
+        min_lag: lo as i64,
+        max_lag: hi as i64,
+        demean: false,
+        interpolation: PeakInterpolation::Parabolic,
+    };
+    let pk = xcorr_peak(a, b, params).ok()?;
+    (!pk.at_window_edge).then_some(pk.lag_samples)
 }
 
 /// Detect axles on the filtered FAD signals `f1`, `f2`; `idle` samples at the start are empty.
@@ -60,12 +118,20 @@ pub fn detect(f1: &[f64], f2: &[f64], idle: usize, p: &AxleParams) -> AxleTimes 
     let floor = p.k_sigma * sigma(&f1[..idle]).max(sigma(&f2[..idle]));
     let top = f1.iter().chain(f2).copied().fold(0.0, f64::max);
     if top <= floor || top <= 0.0 {
-        return AxleTimes::default();
+        return AxleTimes {
+            top,
+            ..Default::default()
+        };
     }
     let heavy =
         |x: &[f64]| qualified_peaks(x, (p.heavy_ratio * top).max(floor), p.min_separation, p.dip);
     let (h1, h2) = (heavy(f1), heavy(f2));
     let uncertain = h1.len() != h2.len();
+    let fail = AxleTimes {
+        uncertain: true,
+        top,
+        ..Default::default()
+    };
     let lag = if !uncertain && !h1.is_empty() {
         let mut d: Vec<f64> = h1.iter().zip(&h2).map(|(a, b)| b.pos - a.pos).collect();
         d.sort_by(f64::total_cmp);
@@ -78,28 +144,23 @@ pub fn detect(f1: &[f64], f2: &[f64], idle: usize, p: &AxleParams) -> AxleTimes 
             p.lag_range.1.min(f1.len().saturating_sub(3)),
         ) {
             Some(l) => l,
-            None => {
-                return AxleTimes {
-                    uncertain: true,
-                    ..Default::default()
-                };
-            }
+            None => return fail,
         }
     };
     if lag.is_nan() || lag <= 0.0 {
-        return AxleTimes {
-            uncertain: true,
-            ..Default::default()
-        };
+        return fail;
     }
     // Phase 2: light candidates confirmed on the other sensor at the heavy axles' delay.
-    let light =
-        |x: &[f64]| qualified_peaks(x, (p.light_ratio * top).max(floor), p.min_separation, p.dip);
-    let (c1, c2) = (light(f1), light(f2));
+    let level = (p.light_ratio * top).max(floor);
+    let min_sep = p.min_separation.max(p.min_spacing_over_fad * lag);
+    let (c1, c2) = (
+        qualified_peaks(f1, level, min_sep, p.dip),
+        qualified_peaks(f2, level, min_sep, p.dip),
+    );
     let tol = (0.06 * lag).max(3.0);
-    let mut t1 = Vec::new();
-    let mut t2 = Vec::new();
+    let mut axles: Vec<(f64, f64, f64)> = Vec::new(); // (t1, t2, height)
     let mut used = vec![false; c2.len()];
+    let mut lone = Vec::new();
     for a in &c1 {
         let best = c2
             .iter()
@@ -110,17 +171,52 @@ pub fn detect(f1: &[f64], f2: &[f64], idle: usize, p: &AxleParams) -> AxleTimes 
                     .abs()
                     .total_cmp(&(y.1.pos - a.pos - lag).abs())
             });
-        if let Some((k, b)) = best {
-            used[k] = true;
-            t1.push(a.pos);
-            t2.push(b.pos);
+        match best {
+            Some((k, b)) => {
+                used[k] = true;
+                axles.push((a.pos, b.pos, a.height.max(b.height)));
+            }
+            None => lone.push((a.pos, a.pos + lag, a.height, f2)),
+        }
+    }
+    for (k, b) in c2.iter().enumerate() {
+        if !used[k] {
+            lone.push((b.pos - lag, b.pos, b.height, f1));
+        }
+    }
+    // A light axle can hide in the deck's vibration on one sensor: keep a lone candidate when
+    // the other sensor is clearly positive where it should peak (Moses weeds out ghosts).
+    let mut extra = false;
+    for (t1, t2, h, other) in lone {
+        let t_other = if std::ptr::eq(other, f2) { t2 } else { t1 };
+        let i = t_other.round();
+        if i >= 0.0
+            && (i as usize) < other.len()
+            && t1 >= 0.0
+            && other[i as usize] >= p.single_sensor_ratio * level
+        {
+            axles.push((t1, t2, h));
+            extra = true;
+        }
+    }
+    axles.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut kept: Vec<(f64, f64, f64)> = Vec::new();
+    for a in axles {
+        match kept.last_mut() {
+            Some(last) if a.0 - last.0 < min_sep => {
+                if a.2 > last.2 {
+                    *last = a;
+                }
+            }
+            _ => kept.push(a),
         }
     }
     AxleTimes {
-        t1,
-        t2,
-        uncertain,
+        t1: kept.iter().map(|a| a.0).collect(),
+        t2: kept.iter().map(|a| a.1).collect(),
+        uncertain: uncertain || extra,
         lag,
+        top,
     }
 }
 
@@ -182,6 +278,8 @@ mod tests {
             k_sigma: 6.0,
             dip: 0.7,
             min_separation: 8.0,
+            min_spacing_over_fad: 0.0,
+            single_sensor_ratio: 0.5,
             lag_range: (10, 300),
         };
         let a = detect(&f1, &f2, 50, &p);

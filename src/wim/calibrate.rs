@@ -17,7 +17,7 @@
 
 use super::WimError;
 use super::engine::{WimEngine, WimOutput, match_truth};
-use super::il::InfluenceLine;
+use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use crate::config::Site;
 use crate::model::{Block, EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
 use nalgebra::{DMatrix, DVector};
@@ -51,6 +51,11 @@ pub struct LaneCalibration {
     pub temperature_range_c: [f64; 2],
     /// Range of their speeds, m/s.
     pub speed_range_mps: [f64; 2],
+    /// Effective distance between the lane's FAD sensors for speed, m: the geometric distance
+    /// scaled by the median ratio of the trucks' known speeds to the measured ones (absent in
+    /// older files: the geometric distance is used).
+    #[serde(default)]
+    pub fad_distance_m: Option<f64>,
 }
 
 /// A calibration file.
@@ -265,9 +270,44 @@ pub fn calibrate_line(
     }
 }
 
-/// Calibrate every lane that has trucks: run an uncalibrated engine over `blocks`, match its
-/// vehicles to `truths` (by lane and time, ±0.2 s), and fit the lines. Trucks whose detected
-/// axle count differs from the truth are left out.
+/// Records and signals of an engine run over `blocks`.
+fn run_engine(
+    site: &Site,
+    calibration: Option<Calibration>,
+    blocks: &[Block],
+) -> Result<(Vec<VehicleRecord>, Vec<EventSignals>), WimError> {
+    let mut engine = WimEngine::new(site, calibration)?;
+    let mut vehicles = Vec::new();
+    for b in blocks {
+        vehicles.extend(engine.push_block(b));
+    }
+    vehicles.extend(engine.flush());
+    Ok(vehicles
+        .into_iter()
+        .filter_map(|o| match o {
+            WimOutput::Vehicle { record, signals } => Some((*record, *signals)),
+            WimOutput::Rejected(_) => None,
+        })
+        .unzip())
+}
+
+/// Median of a non-empty list.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Calibrate every lane that has trucks. Pass 1 runs an uncalibrated engine over `blocks`,
+/// matches its vehicles to `truths` (by lane and time, ±0.2 s) and fixes each lane's effective
+/// FAD distance from the trucks' known speeds (the median of true ÷ measured speed scales the
+/// geometric distance: it absorbs the small, systematic shift of the FAD peaks that the deck's
+/// global response adds). Pass 2 reruns the engine with those distances and fits the lines.
+/// Trucks whose detected axle count differs from the truth are left out.
 pub fn calibrate(
     site: &Site,
     blocks: &[Block],
@@ -275,19 +315,53 @@ pub fn calibrate(
     method: CalibrationMethod,
     created: &str,
 ) -> Result<Calibration, WimError> {
-    let mut engine = WimEngine::new(site, None)?;
-    let mut vehicles = Vec::new();
-    for b in blocks {
-        vehicles.extend(engine.push_block(b));
+    let (records, _) = run_engine(site, None, blocks)?;
+    let pairs = match_truth(&records, truths, NS_PER_S / 5);
+    let l = site.bridge.length_m();
+    let mut speed_only = Calibration {
+        format_version: FORMAT_VERSION,
+        site: site.name.clone(),
+        created: created.into(),
+        method,
+        lanes: Vec::new(),
+    };
+    for lane in &site.lanes {
+        let ratios: Vec<f64> = pairs
+            .iter()
+            .filter(|(r, t)| {
+                records[*r].lane == lane.id
+                    && records[*r].axle_count() == truths[*t].axle_loads_n.len()
+            })
+            .map(|(r, t)| truths[*t].speed_mps / records[*r].speed_mps)
+            .filter(|x| x.is_finite())
+            .collect();
+        let geometric = match lane.fad_channels.map(|c| site.channel(c).map(|c| c.x_m)) {
+            [Some(a), Some(b)] => {
+                (lane_s(lane.direction, l, b) - lane_s(lane.direction, l, a)).abs()
+            }
+            _ => return Err(WimError::UnknownLane(lane.id)),
+        };
+        if ratios.is_empty() {
+            continue;
+        }
+        speed_only.lanes.push(LaneCalibration {
+            lane: lane.id,
+            weighing_channels: lane.weighing_channels.clone(),
+            strain: theoretical_strain(site, lane.direction, &lane.weighing_channels, 0.01),
+            acceleration_channel: None,
+            acceleration: None,
+            trucks: ratios.len(),
+            temperature_range_c: [f64::NAN; 2],
+            speed_range_mps: [f64::NAN; 2],
+            fad_distance_m: Some(geometric * median(ratios)),
+        });
     }
-    vehicles.extend(engine.flush());
-    let (records, signals): (Vec<VehicleRecord>, Vec<EventSignals>) = vehicles
-        .into_iter()
-        .filter_map(|o| match o {
-            WimOutput::Vehicle { record, signals } => Some((*record, *signals)),
-            WimOutput::Rejected(_) => None,
-        })
-        .unzip();
+    let distances: Vec<(u8, Option<f64>)> = speed_only
+        .lanes
+        .iter()
+        .map(|c| (c.lane, c.fad_distance_m))
+        .collect();
+    let (records, signals) = run_engine(site, Some(speed_only), blocks)?;
     let pairs = match_truth(&records, truths, NS_PER_S / 5);
     let g = GridParams::for_site(site);
     let mut lanes = Vec::new();
@@ -360,6 +434,10 @@ pub fn calibrate(
             trucks: passes.len(),
             temperature_range_c: range(&|p| p.truth.temperature_c),
             speed_range_mps: range(&|p| p.record.speed_mps),
+            fad_distance_m: distances
+                .iter()
+                .find(|(id, _)| *id == lane.id)
+                .and_then(|(_, d)| *d),
         });
     }
     if lanes.is_empty() {

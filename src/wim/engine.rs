@@ -20,6 +20,8 @@ use crate::model::{
     Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags,
     WeighResult,
 };
+use crate::signal::modal::{DampedFitParams, fit_damped_sinusoid};
+use crate::signal::savgol::SavitzkyGolay;
 
 /// What the engine emits.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +42,8 @@ struct LaneState {
     fad_idx: [usize; 2],
     /// Lane coordinate of the two FAD sensors, m.
     fad_s: [f64; 2],
+    /// Distance between the FAD sensors used for speed, m (geometric, or calibrated).
+    fad_distance_m: f64,
     accel: Option<(usize, ChannelKind)>,
     strain_il: InfluenceLine,
     /// Theoretical strain line of the acceleration source channel (uncalibrated accel path).
@@ -69,6 +73,8 @@ pub struct WimEngine {
     trig: TriggerParams,
     axle_p: AxleParams,
     moses: MosesParams,
+    /// Second-derivative filter of acceleration B-WIM.
+    sg: Option<SavitzkyGolay>,
     scratch: Vec<f64>,
 }
 
@@ -99,6 +105,10 @@ impl WimEngine {
                 None => None,
             };
             let cal = calibration.as_ref().and_then(|c| c.lane(lane.id));
+            let fad_distance_m = cal
+                .and_then(|c| c.fad_distance_m)
+                .filter(|d| d.is_finite() && *d > 0.0)
+                .unwrap_or((fad_s[1] - fad_s[0]).abs());
             let strain_il = match cal {
                 Some(c) => c.strain.clone(),
                 None => theoretical_strain(site, lane.direction, &lane.weighing_channels, 0.01),
@@ -115,6 +125,7 @@ impl WimEngine {
                 weigh_idx,
                 fad_idx,
                 fad_s,
+                fad_distance_m,
                 accel,
                 strain_il,
                 single_il,
@@ -136,12 +147,19 @@ impl WimEngine {
         let odd = |x: f64| (x.round() as usize) | 1;
         let axle_p = AxleParams {
             short_window: odd(0.006 * fs),
-            long_window: odd(0.08 * fs),
+            long_window: odd(0.03 * fs),
             heavy_ratio: 0.3,
             light_ratio: 0.1,
             k_sigma: 6.0,
             dip: 0.7,
             min_separation: cfg.min_axle_spacing_m * fs / 50.0,
+            min_spacing_over_fad: cfg.min_axle_spacing_m
+                / lanes
+                    .iter()
+                    .map(|l: &LaneState| l.fad_distance_m)
+                    .fold(f64::INFINITY, f64::min)
+                    .max(1e-3),
+            single_sensor_ratio: 0.5,
             lag_range: (1, (fs * 3.0) as usize),
         };
         let cap = (trig.max_len + trig.pre + trig.post) as usize + 2 * site.block_samples + 16;
@@ -161,6 +179,7 @@ impl WimEngine {
             temperature: None,
             trig,
             axle_p,
+            sg: accel::differentiator(site.wim.accel_sg_window, fs),
             scratch: Vec::new(),
         })
     }
@@ -398,17 +417,111 @@ impl WimEngine {
                 "event shorter than 8 samples".into(),
             )];
         }
-        // Multiple presence across lanes: another lane busy or recently busy during this event.
-        let other_busy = self.lanes.iter().enumerate().any(|(j, o)| {
-            j != k
-                && (o.trigger.active_start(&self.trig).is_some_and(|s| s < end)
-                    || o.last_event.is_some_and(|(s, e)| s < end && e > start))
-        });
+        // Lanes whose events overlap this one: their trigger is running or closed recently.
+        let overlapping: Vec<usize> = (0..self.lanes.len())
+            .filter(|&j| {
+                let o = &self.lanes[j];
+                j != k
+                    && (o.trigger.active_start(&self.trig).is_some_and(|s| s < end)
+                        || o.last_event.is_some_and(|(s, e)| s < end && e > start))
+            })
+            .collect();
+        // Cross-talk: a heavy vehicle in one lane loads the other lane's weighing sensors too
+        // (the deck spreads the load across its width) and triggers that lane. Two signs tell
+        // the echo from a vehicle: its weighing sum is a small fraction of the overlapping
+        // lane's (the transverse distribution falls off across the width), and its FAD peaks are
+        // weaker relative to that sum (FAD peaks are local: a wheel right over the gauge). An
+        // event showing both is the other lane's echo and is dropped (not a reject).
+        let mut other_busy = false;
+        let own = self.response_peaks(k, start, end);
+        let locality = |(fad, sum): (f64, f64)| if sum > 0.0 { fad / sum } else { 0.0 };
+        let mut others = Vec::new();
+        for &j in &overlapping {
+            let theirs = self.response_peaks(j, start, end);
+            others.push((self.lanes[j].lane.id, theirs.1 / own.1.max(1e-300)));
+            let echo_of = |a: (f64, f64), b: (f64, f64)| {
+                a.1 < self.cfg.cross_talk_ratio * b.1 && locality(a) < locality(b)
+            };
+            if echo_of(own, theirs) {
+                tracing::debug!(
+                    lane = id,
+                    other = self.lanes[j].lane.id,
+                    "event dropped as cross-talk of another lane"
+                );
+                return Vec::new();
+            }
+            if !echo_of(theirs, own) {
+                other_busy = true;
+            }
+        }
         self.lanes[k].last_event = Some((start, end));
         match self.weigh(k, start, end, other_busy) {
             Ok(v) => v,
-            Err((reason, detail)) => vec![self.reject(Some(id), start, end, reason, detail)],
+            Err((reason, detail)) => vec![self.reject(
+                Some(id),
+                start,
+                end,
+                reason,
+                format!("{detail} (overlapping lanes with their weighing-sum ratio: {others:.3?})"),
+            )],
         }
+    }
+
+    /// First natural frequency from the free vibration of the weighing sum once the last axle
+    /// (`last_offset_m` behind the first) has left the bridge: a damped-sinusoid fit
+    /// (`signal::modal`) started from the FFT peak in the configured band. `None` when the record
+    /// after the vehicle is too short or the fit does not find an oscillation in the band.
+    fn free_vibration(&self, sum: &[f64], s_first: &[f64], last_offset_m: f64) -> Option<f64> {
+        let l = self.site.bridge.length_m();
+        let i = s_first.iter().position(|s| s - last_offset_m > l + 0.05)?;
+        let x = &sum[i..];
+        if (x.len() as f64) < self.cfg.free_vibration_min_s * self.fs {
+            return None;
+        }
+        let [lo, hi] = self.cfg.free_vibration_band_hz;
+        let params = DampedFitParams {
+            max_iterations: 30,
+            ..DampedFitParams::new(lo, hi)
+        };
+        let fit = fit_damped_sinusoid(x, self.fs, params).ok()?;
+        let f = fit.natural_freq_hz;
+        (f.is_finite()
+            && (lo..=hi).contains(&f)
+            && fit.amplitude.abs() > 3.0 * fit.rms_residual
+            && fit.damping_ratio < 0.3)
+            .then_some(f)
+    }
+
+    /// Lane `k`'s response on global samples `[start, end)`: (highest band-passed FAD value,
+    /// largest |weighing sum|); zeros when the samples are gone.
+    fn response_peaks(&self, k: usize, start: u64, end: u64) -> (f64, f64) {
+        let ls = &self.lanes[k];
+        let get = |ci: usize| -> Option<Vec<f64>> {
+            let b = self.zero.baseline(ci);
+            let x = self.ring.extract(ci, start, end)?;
+            Some(
+                x.into_iter()
+                    .map(|v| if v.is_finite() { v - b } else { 0.0 })
+                    .collect(),
+            )
+        };
+        let mut sum: Vec<f64> = Vec::new();
+        for &ci in &ls.weigh_idx {
+            let Some(x) = get(ci) else { return (0.0, 0.0) };
+            if sum.is_empty() {
+                sum = x;
+            } else {
+                sum.iter_mut().zip(&x).for_each(|(a, b)| *a += b);
+            }
+        }
+        let peak_sum = sum.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut top = 0.0f64;
+        for ci in ls.fad_idx {
+            let Some(x) = get(ci) else { return (0.0, 0.0) };
+            let f = axles::filtered(&x, &self.axle_p);
+            top = f.iter().fold(top, |m, v| m.max(*v));
+        }
+        (top, peak_sum)
     }
 
     fn weigh(
@@ -499,7 +612,7 @@ impl WimEngine {
         if times.uncertain {
             flags.set(WarningFlags::AXLES_UNCERTAIN);
         }
-        let dist = (ls.fad_s[1] - ls.fad_s[0]).abs();
+        let dist = ls.fad_distance_m;
         let d_axle = speed::axle_delay(&times.t1, &times.t2)
             .ok_or(("no_axles", "unmatched axles".to_string()))?;
         let v_axle =
@@ -515,16 +628,56 @@ impl WimEngine {
         if !(0.5..80.0).contains(&v) {
             return Err(("bad_speed", format!("speed {v:.2} m/s out of range")));
         }
+        if other_busy {
+            flags.set(WarningFlags::MULTIPLE_PRESENCE);
+        }
         // Per-axle positions: mean of both sensors' timings, referred to FAD1.
-        let t_axle: Vec<f64> = times
+        let mut t_axle: Vec<f64> = times
             .t1
             .iter()
             .zip(&times.t2)
             .map(|(a, b)| 0.5 * (a + b) - 0.5 * d_axle)
             .collect();
-        if other_busy {
-            flags.set(WarningFlags::MULTIPLE_PRESENCE);
-        }
+        let l = self.site.bridge.length_m();
+        let noise_var = self.lanes[k].noise.variance() * scale * scale;
+        // Moses, then drop ghost axles (the deck's vibration can pass for a light axle on the FAD
+        // sensors; Moses gives such an axle almost no load) and solve again.
+        let (t0, offsets, spacings, groups, s_first, i0, i1, fit) = loop {
+            let t0 = t_axle[0] - self.lanes[k].fad_s[0] * fs / v; // first axle at s = 0
+            let offsets: Vec<f64> = t_axle.iter().map(|t| (t - t_axle[0]) * v / fs).collect();
+            let spacings: Vec<f64> = offsets.windows(2).map(|w| w[1] - w[0]).collect();
+            let groups = axles::groups(&spacings, self.cfg.group_spacing_m);
+            let s_first: Vec<f64> = (0..len).map(|i| (i as f64 - t0) * v / fs).collect();
+            // Weighing window: first axle 0.3 m before the bridge to last axle 0.3 m past it.
+            let last = *offsets.last().unwrap();
+            let i0 = s_first.iter().position(|s| *s >= -0.3).unwrap_or(0);
+            let i1 = s_first
+                .iter()
+                .rposition(|s| s - last <= l + 0.3)
+                .map_or(len, |i| i + 1);
+            if i1 <= i0 + offsets.len() + 2 {
+                return Err(("too_short", "vehicle not fully inside the event".into()));
+            }
+            let ls = &self.lanes[k];
+            let phi = weigh::design_matrix(|s| ls.strain_il.at(s), &s_first[i0..i1], &offsets);
+            let fit = weigh::solve(&phi, &sum[i0..i1], &groups, noise_var, &self.moses)
+                .map_err(|e| ("weigh_failed", e.to_string()))?;
+            let w = &fit.result.axle_loads_n;
+            let heaviest = w.iter().fold(0.0f64, |m, x| m.max(*x));
+            let ghost = w
+                .iter()
+                .enumerate()
+                .filter(|(_, x)| **x < self.cfg.min_axle_load_n.max(0.05 * heaviest))
+                .min_by(|x, y| x.1.total_cmp(y.1))
+                .map(|(j, _)| j);
+            match ghost {
+                Some(j) if t_axle.len() > 1 => {
+                    t_axle.remove(j);
+                    flags.set(WarningFlags::AXLES_UNCERTAIN);
+                }
+                _ => break (t0, offsets, spacings, groups, s_first, i0, i1, fit),
+            }
+        };
         // Split vehicles at gaps longer than max_axle_spacing.
         let mut cuts = vec![0];
         for j in 1..t_axle.len() {
@@ -533,47 +686,21 @@ impl WimEngine {
             }
         }
         cuts.push(t_axle.len());
-        let t0 = t_axle[0] - ls.fad_s[0] * fs / v; // sample where the first axle reaches s = 0
-        let offsets: Vec<f64> = t_axle.iter().map(|t| (t - t_axle[0]) * v / fs).collect();
-        let spacings: Vec<f64> = offsets.windows(2).map(|w| w[1] - w[0]).collect();
-        let groups = axles::groups(&spacings, self.cfg.group_spacing_m);
-        let s_first: Vec<f64> = (0..len).map(|i| (i as f64 - t0) * v / fs).collect();
-        // Weighing window: first axle 0.3 m before the bridge to last axle 0.3 m past it.
-        let l = self.site.bridge.length_m();
-        let last = *offsets.last().unwrap();
-        let i0 = s_first.iter().position(|s| *s >= -0.3).unwrap_or(0);
-        let i1 = s_first
-            .iter()
-            .rposition(|s| s - last <= l + 0.3)
-            .map_or(len, |i| i + 1);
-        if i1 <= i0 + offsets.len() + 2 {
-            return Err(("too_short", "vehicle not fully inside the event".into()));
-        }
-        let ls = &self.lanes[k];
-        let phi = weigh::design_matrix(|s| ls.strain_il.at(s), &s_first[i0..i1], &offsets);
-        let noise_var = ls.noise.variance() * scale * scale;
-        let fit = weigh::solve(&phi, &sum[i0..i1], &groups, noise_var, &self.moses)
-            .map_err(|e| ("weigh_failed", e.to_string()))?;
+        let free_vibration_hz = self.free_vibration(&sum, &s_first, *offsets.last().unwrap());
         // Acceleration B-WIM.
         let mut acc_signal = Vec::new();
         let mut acc_fit_full = Vec::new();
         let mut acc_result: Option<WeighResult> = None;
-        if let Some((ci, kind)) = ls.accel {
+        if let (Some((ci, kind)), Some(sg)) = (ls.accel, &self.sg) {
             let (x, _) = extract(ci)?;
             let a = if kind == ChannelKind::Strain {
-                accel::derive(&x, self.cfg.accel_sg_window, fs)
+                accel::derive_with(sg, &x)
             } else {
                 x
             };
             let phi_a = match (&ls.accel_il, &ls.single_il) {
                 (Some(il), _) => Some(accel::calibrated_design(il, &s_first, &offsets, v)),
-                (None, Some(sil)) => Some(accel::theoretical_design(
-                    sil,
-                    &s_first,
-                    &offsets,
-                    self.cfg.accel_sg_window,
-                    fs,
-                )),
+                (None, Some(sil)) => Some(accel::theoretical_design(sil, &s_first, &offsets, sg)),
                 _ => None,
             };
             if let Some(phi_a) = phi_a {
@@ -634,7 +761,7 @@ impl WimEngine {
                 fad1.iter().map(|x| *x as f32).collect(),
                 fad2.iter().map(|x| *x as f32).collect(),
             ],
-            axle_samples: times.t1.clone(),
+            axle_samples: t_axle.iter().map(|t| t + 0.5 * d_axle).collect(),
         };
         let vehicles = cuts.len() - 1;
         if vehicles > 1 {
@@ -676,7 +803,7 @@ impl WimEngine {
                 temperature_c: self.temperature,
                 strain,
                 acceleration,
-                free_vibration_hz: None,
+                free_vibration_hz,
                 flags: f,
                 truth_id: None,
             };

@@ -5,7 +5,7 @@
 //! (searched within ±15 % of the delay the axle detector saw, so it cannot lock onto the wrong
 //! axle), and checked against the mean of the per-axle delays (SPEED_MISMATCH above 2 %).
 
-use super::dsp::xcorr_lag;
+use super::axles::xcorr_lag;
 
 /// Speed, m/s, from a delay of `lag` samples over `distance_m` at `fs` Hz.
 pub fn from_lag(lag: f64, distance_m: f64, fs: f64) -> Option<f64> {
