@@ -165,11 +165,29 @@ fn scratch_dump() {
         eprintln!("IL {x}: cal {:.4e} th {:.4e}", il.at(x), th.at(x));
     }
     let traffic = TrafficGenerator::new(&s, 9).unwrap();
-    let (blocks, truths) = simulate(&s, 9, traffic, 600.0);
+    let (blocks, truths) = simulate(&s, 9, traffic, 3600.0);
     let (recs, rej) = weigh(&s, Some(cal), &blocks);
     let pairs = match_truth(&recs, &truths, NS_PER_S / 5);
+    let fv: Vec<f64> = recs.iter().filter_map(|r| r.free_vibration_hz).collect();
+    eprintln!(
+        "free vib {} of {}: mean {:.2} min {:.2} max {:.2}",
+        fv.len(),
+        recs.len(),
+        fv.iter().sum::<f64>() / fv.len() as f64,
+        fv.iter().fold(1e9f64, |a, b| a.min(*b)),
+        fv.iter().fold(0f64, |a, b| a.max(*b))
+    );
     for (ri, ti) in pairs {
         let (r, t) = (&recs[ri], &truths[ti]);
+        if r.axle_count() == t.axle_loads_n.len()
+            && (r.speed_mps / t.speed_mps - 1.0).abs() < 0.01
+            && r.spacings_m
+                .iter()
+                .zip(&t.spacings_m)
+                .all(|(a, b)| (a / b - 1.0).abs() < 0.02)
+        {
+            continue;
+        }
         eprintln!(
             "L{} {:>4}/{:<4} v {:.2}/{:.2} ({:+.2}%) gvw {:+6.1}% acc {:+6.1}% w {:?} vs {:?} sp {:?} vs {:?} flags {:?}",
             t.lane,

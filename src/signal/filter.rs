@@ -139,6 +139,43 @@ pub fn second_difference(x: &[f64], fs_hz: f64) -> Result<Vec<f64>> {
     Ok(d)
 }
 
+/// Running minimum (`max = false`) or maximum over a centred window of `2h + 1` samples; the
+/// window is clipped at the ends.
+fn running_extreme(x: &[f64], h: usize, max: bool) -> Vec<f64> {
+    let n = x.len();
+    (0..n)
+        .map(|i| {
+            let w = &x[i.saturating_sub(h)..(i + h + 1).min(n)];
+            if max {
+                w.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            } else {
+                w.iter().copied().fold(f64::INFINITY, f64::min)
+            }
+        })
+        .collect()
+}
+
+/// Morphological white top-hat `x − opening(x)` with a flat structuring element of `len`
+/// samples (odd; an even `len` is rounded up). The opening (running minimum, then running
+/// maximum) follows the signal under every peak narrower than the element, so the top-hat keeps
+/// those peaks on a zero floor, is never negative, and — unlike a moving-average difference —
+/// adds no negative side lobes around them. Used by the FAD axle detector on the difference of
+/// the two FAD signals, where one sensor's side lobes would pass for the other's axles.
+/// Errors on `len = 0`, an empty or a non-finite input.
+pub fn top_hat(x: &[f64], len: usize) -> Result<Vec<f64>> {
+    if len == 0 {
+        return Err(SignalError::InvalidParameter {
+            name: "len",
+            reason: "top-hat element must be at least 1 sample".into(),
+        });
+    }
+    check_len("top_hat", x, 1)?;
+    check_finite(x)?;
+    let h = len / 2;
+    let opening = running_extreme(&running_extreme(x, h, false), h, true);
+    Ok(x.iter().zip(&opening).map(|(a, b)| a - b).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,5 +300,27 @@ mod tests {
         );
         assert!(second_difference(&[1.0, 2.0], 512.0).is_err());
         assert!(first_difference(&[1.0, 2.0, 3.0], 0.0).is_err());
+    }
+
+    #[test]
+    fn top_hat_keeps_narrow_peaks_on_a_zero_floor_and_drops_slow_trends() {
+        // A ramp 0.1·i plus a 3-sample spike of height 2 at 49..=51, element 9 (h = 4). Away
+        // from the spike the erosion is the ramp shifted by 4 samples and the dilation shifts it
+        // back: the opening is the ramp, top-hat 0. Next to the spike the erosion's minimum is
+        // the first ramp sample after it (x[52] = 5.2) and the dilation spreads that over the
+        // spike, so there the top-hat is x[i] − 5.2 = 1.7, 1.8, 1.9 (by hand).
+        let x: Vec<f64> = (0..100)
+            .map(|i| 0.1 * i as f64 + if (49..=51).contains(&i) { 2.0 } else { 0.0 })
+            .collect();
+        let y = top_hat(&x, 9).unwrap();
+        for (i, v) in y.iter().enumerate() {
+            let expect = if (49..=51).contains(&i) {
+                2.0 - 0.1 * (52 - i) as f64
+            } else {
+                0.0
+            };
+            assert!((v - expect).abs() < 1e-9, "{i}: {v}");
+        }
+        assert!(top_hat(&x, 0).is_err() && top_hat(&[], 3).is_err());
     }
 }

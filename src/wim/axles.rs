@@ -9,7 +9,7 @@
 //! separation and a dip between neighbours. Axles closer than `group_spacing_m` form a group; the
 //! class code has one digit per group (`113` = single, single, tridem).
 
-use crate::signal::filter::moving_average_difference;
+use crate::signal::filter::{moving_average, moving_average_difference, top_hat};
 use crate::signal::peaks::{PeakParams, qualified_peaks as signal_peaks};
 use crate::signal::xcorr::{PeakInterpolation, XcorrParams, xcorr_peak};
 
@@ -18,6 +18,8 @@ use crate::signal::xcorr::{PeakInterpolation, XcorrParams, xcorr_peak};
 pub struct AxleParams {
     pub short_window: usize,
     pub long_window: usize,
+    /// Structuring element of the top-hat in [`filtered_pair`], samples.
+    pub tophat_window: usize,
     /// Phase-1 level as a fraction of the highest peak.
     pub heavy_ratio: f64,
     /// Phase-2 level as a fraction of the highest peak.
@@ -73,6 +75,32 @@ pub fn filtered(fad: &[f64], p: &AxleParams) -> Vec<f64> {
         .unwrap_or_else(|_| vec![0.0; fad.len()])
 }
 
+/// The signals the detector works on, one per FAD sensor of the lane: both sensors smoothed
+/// over `short_window`, then each minus `beta` times the other (`beta` = the ratio of the first
+/// mode's curvature at the two sensors, 1 for a pair placed symmetrically about mid-span), then a
+/// morphological top-hat over `tophat_window`. The deck's vibration reaches both sensors in phase
+/// and cancels in the difference; a wheel right over one gauge does not, so each axle stays a
+/// positive peak on its own sensor's signal (the other sensor's peaks become valleys, which the
+/// top-hat flattens without side lobes). Zeros when the inputs cannot be filtered.
+pub fn filtered_pair(fad1: &[f64], fad2: &[f64], beta: f64, p: &AxleParams) -> [Vec<f64>; 2] {
+    let zeros = || [vec![0.0; fad1.len()], vec![0.0; fad2.len()]];
+    if fad1.len() != fad2.len() || !(beta.is_finite() && beta > 0.0) {
+        return zeros();
+    }
+    let (Ok(s1), Ok(s2)) = (
+        moving_average(fad1, p.short_window),
+        moving_average(fad2, p.short_window),
+    ) else {
+        return zeros();
+    };
+    let d1: Vec<f64> = s1.iter().zip(&s2).map(|(a, b)| a - beta * b).collect();
+    let d2: Vec<f64> = s1.iter().zip(&s2).map(|(a, b)| b - a / beta).collect();
+    match (top_hat(&d1, p.tophat_window), top_hat(&d2, p.tophat_window)) {
+        (Ok(a), Ok(b)) => [a, b],
+        _ => zeros(),
+    }
+}
+
 /// Qualified maxima above `level` (`signal::peaks` with a drop of `(1 − dip)·level` on both
 /// sides), thinned so that no two are closer than `min_sep` samples (the higher one stays).
 pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Peak> {
@@ -112,8 +140,14 @@ pub fn xcorr_lag(a: &[f64], b: &[f64], lo: usize, hi: usize) -> Option<f64> {
     (!pk.at_window_edge).then_some(pk.lag_samples)
 }
 
-/// Detect axles on the filtered FAD signals `f1`, `f2`; `idle` samples at the start are empty.
-pub fn detect(f1: &[f64], f2: &[f64], idle: usize, p: &AxleParams) -> AxleTimes {
+/// Detect axles on the filtered FAD signals `f1`, `f2` ([`filtered`]), with `g1`, `g2` the
+/// vibration-cancelled pair ([`filtered_pair`]); `idle` samples at the start are empty.
+///
+/// Phase 1 takes the heavy axles from `f`. Phase 2 takes light candidates from `f` and from
+/// `g` (where the deck's vibration cancels, so a light axle hidden in it shows), and keeps a
+/// light candidate only where `g` confirms it: a peak of `f` that `g` does not show is the
+/// vibration, not a wheel.
+pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParams) -> AxleTimes {
     let idle = idle.min(f1.len()).min(f2.len());
     let floor = p.k_sigma * sigma(&f1[..idle]).max(sigma(&f2[..idle]));
     let top = f1.iter().chain(f2).copied().fold(0.0, f64::max);
@@ -150,13 +184,35 @@ pub fn detect(f1: &[f64], f2: &[f64], idle: usize, p: &AxleParams) -> AxleTimes 
     if lag.is_nan() || lag <= 0.0 {
         return fail;
     }
-    // Phase 2: light candidates confirmed on the other sensor at the heavy axles' delay.
+    // Phase 2: light candidates, confirmed by the vibration-free signal, paired at the delay.
     let level = (p.light_ratio * top).max(floor);
     let min_sep = p.min_separation.max(p.min_spacing_over_fad * lag);
-    let (c1, c2) = (
-        qualified_peaks(f1, level, min_sep, p.dip),
-        qualified_peaks(f2, level, min_sep, p.dip),
-    );
+    let g_ok = g[0].len() == f1.len() && g[1].len() == f2.len();
+    let g_idle = idle.min(g[0].len()).min(g[1].len());
+    let g_floor = p.k_sigma * sigma(&g[0][..g_idle]).max(sigma(&g[1][..g_idle]));
+    let g_top = g[0].iter().chain(g[1]).copied().fold(0.0, f64::max);
+    let g_level = (p.light_ratio * g_top).max(g_floor);
+    let candidates = |f: &[f64], gs: &[f64], heavy: &[Peak]| -> Vec<Peak> {
+        let mut c = qualified_peaks(f, level, min_sep, p.dip);
+        if g_ok {
+            let at = |x: f64| gs.get(x.round().max(0.0) as usize).copied().unwrap_or(0.0);
+            c.retain(|a| {
+                heavy.iter().any(|h| (h.pos - a.pos).abs() < 0.5)
+                    || at(a.pos) >= p.single_sensor_ratio * g_level
+            });
+            for b in qualified_peaks(gs, g_level, min_sep, p.dip) {
+                if c.iter().all(|a| (a.pos - b.pos).abs() >= 0.5 * min_sep) {
+                    c.push(Peak {
+                        pos: b.pos,
+                        height: b.height * level / g_level.max(1e-300),
+                    });
+                }
+            }
+            c.sort_by(|a, b| a.pos.total_cmp(&b.pos));
+        }
+        c
+    };
+    let (c1, c2) = (candidates(f1, g[0], &h1), candidates(f2, g[1], &h2));
     let tol = (0.06 * lag).max(3.0);
     let mut axles: Vec<(f64, f64, f64)> = Vec::new(); // (t1, t2, height)
     let mut used = vec![false; c2.len()];
@@ -273,6 +329,7 @@ mod tests {
         let p = AxleParams {
             short_window: 1,
             long_window: 1,
+            tophat_window: 1,
             heavy_ratio: 0.3,
             light_ratio: 0.1,
             k_sigma: 6.0,
@@ -282,7 +339,7 @@ mod tests {
             single_sensor_ratio: 0.5,
             lag_range: (10, 300),
         };
-        let a = detect(&f1, &f2, 50, &p);
+        let a = detect(&f1, &f2, [&[], &[]], 50, &p);
         assert_eq!(a.t1.len(), 3, "{a:?}");
         for (t, (c, _)) in a.t1.iter().zip(axles) {
             assert!((t - c).abs() < 0.05);

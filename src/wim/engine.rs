@@ -44,6 +44,8 @@ struct LaneState {
     fad_s: [f64; 2],
     /// Distance between the FAD sensors used for speed, m (geometric, or calibrated).
     fad_distance_m: f64,
+    /// First-mode curvature at FAD1 over that at FAD2 (simply supported span: sin(πx/L)).
+    fad_beta: f64,
     accel: Option<(usize, ChannelKind)>,
     strain_il: InfluenceLine,
     /// Theoretical strain line of the acceleration source channel (uncalibrated accel path).
@@ -126,6 +128,11 @@ impl WimEngine {
                 fad_idx,
                 fad_s,
                 fad_distance_m,
+                fad_beta: {
+                    let m = |ci: usize| (std::f64::consts::PI * site.channels[ci].x_m / l).sin();
+                    let b = m(fad_idx[0]) / m(fad_idx[1]);
+                    if b.is_finite() && b > 0.05 { b } else { 1.0 }
+                },
                 accel,
                 strain_il,
                 single_il,
@@ -148,6 +155,7 @@ impl WimEngine {
         let axle_p = AxleParams {
             short_window: odd(0.006 * fs),
             long_window: odd(0.03 * fs),
+            tophat_window: odd(0.04 * fs),
             heavy_ratio: 0.3,
             light_ratio: 0.1,
             k_sigma: 6.0,
@@ -605,7 +613,8 @@ impl WimEngine {
         // Axles and speed.
         let f1 = axles::filtered(&fad1, &self.axle_p);
         let f2 = axles::filtered(&fad2, &self.axle_p);
-        let times = axles::detect(&f1, &f2, self.trig.pre as usize, &self.axle_p);
+        let [g1, g2] = axles::filtered_pair(&fad1, &fad2, ls.fad_beta, &self.axle_p);
+        let times = axles::detect(&f1, &f2, [&g1, &g2], self.trig.pre as usize, &self.axle_p);
         if times.t1.is_empty() {
             return Err(("no_axles", "no axle found on the FAD sensors".into()));
         }
