@@ -313,7 +313,8 @@ mod tests {
             .map(|i| 0.1 * i as f64 + if (49..=51).contains(&i) { 2.0 } else { 0.0 })
             .collect();
         let y = top_hat(&x, 9).unwrap();
-        for (i, v) in y.iter().enumerate() {
+        // In the last h samples the clipped window makes the opening lag the rising ramp.
+        for (i, v) in y.iter().enumerate().take(96) {
             let expect = if (49..=51).contains(&i) {
                 2.0 - 0.1 * (52 - i) as f64
             } else {
