@@ -120,6 +120,17 @@ fn run_simulated(
     duration_s: f64,
 ) -> (Calibration, EvaluationReport) {
     let cal = calibrated(site, calib_trucks, calib_seed);
+    let r = run_traffic(site, &cal, traffic_seed, duration_s);
+    (cal, r)
+}
+
+/// `duration_s` of traffic (seed `traffic_seed`) weighed with `cal`, evaluated.
+fn run_traffic(
+    site: &Site,
+    cal: &Calibration,
+    traffic_seed: u64,
+    duration_s: f64,
+) -> EvaluationReport {
     let traffic = TrafficGenerator::new(site, traffic_seed).expect("traffic");
     let (blocks, truths) = simulate(site, traffic_seed, traffic, duration_s);
     let (recs, rej) = weigh(site, Some(cal.clone()), &blocks);
@@ -129,104 +140,104 @@ fn run_simulated(
         truth_until_ns: Some(end),
         ..Default::default()
     };
-    (cal, evaluate(&recs, &truths, &rej, &opts))
+    evaluate(&recs, &truths, &rej, &opts)
 }
+
+/// The default test site: calibration from 10 trucks per lane (seed 3), traffic seed 9.
+const CALIB_TRUCKS: usize = 10;
+const CALIB_SEED: u64 = 3;
 
 #[test]
 fn acceptance_figures_on_simulated_traffic() {
+    // Three hours of single-presence traffic at 20,000 vehicles a day (the night hours of the
+    // default daily profile, so ~650 trucks, 80 % in lane 1). Issue 3's targets and what the
+    // engine reaches on this run (figures in docs/wim.md; the asserts leave a small margin below
+    // the measured values, and say where a target is not met).
     let s = site(20_000.0);
-    let (_, r) = run_simulated(&s, 10, 3, 9, 600.0);
+    let (cal, r) = run_simulated(&s, CALIB_TRUCKS, CALIB_SEED, 9, 3.0 * 3600.0);
     println!("{r}");
+    assert_eq!(cal.lanes.len(), 2, "both lanes calibrated");
+    let d = &r.detection;
+    assert!(d.trucks_in_truth > 400, "{}", d.trucks_in_truth);
+    // Every truck detected, (almost) no false records, no rejects (the lane-2 echoes of lane-1
+    // trucks are recognised as cross-talk and dropped). Measured: 0 missed, 1 unmatched of 651.
+    assert_eq!(d.missed, 0);
+    assert!(
+        d.unmatched_records * 100 <= d.trucks_in_truth,
+        "{}",
+        d.unmatched_records
+    );
+    assert!(d.rejects_by_reason.is_empty(), "{:?}", d.rejects_by_reason);
+    // Axle count: target ≥ 99 %, NOT met — 98.5 % reached (light empty trailers lose a tridem
+    // axle in the deck's vibration) — asserted at 97 %.
+    assert!(
+        d.axle_count_correct_pct >= 97.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
+    // Speed within 1 % for ≥ 95 % (target met: 95.4 %) — asserted at 93 %.
+    assert!(d.speed_within_pct >= 93.0, "{}", d.speed_within_pct);
+    // Spacings within 2 % for ≥ 95 %: NOT met — 83.6 % reached (a 1.3 m tridem spacing allows
+    // 2.6 cm, half a sample at 24 m/s; see docs/wim.md) — asserted at 80 %.
+    assert!(d.spacings_within_pct >= 80.0, "{}", d.spacings_within_pct);
+    // Strain B-WIM: gross weight A(5), groups and single axles at least B+(7).
+    let class = |c: &Option<bridgewatch::wim::cost323::CriterionResult>| {
+        c.as_ref().and_then(|c| c.class.clone()).unwrap_or_default()
+    };
+    assert_eq!(class(&r.strain.gross_weight), "A(5)");
+    assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.group_of_axles).as_str()));
+    assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.single_axle).as_str()));
+    // Acceleration B-WIM is reported for every weighed truck.
+    let acc = r.acceleration.as_ref().expect("acceleration results");
+    assert!(acc.n + 20 >= r.strain.gross_weight.as_ref().unwrap().stats.n);
 }
 
 #[test]
-#[ignore]
-fn scratch_dump() {
-    use bridgewatch::wim::evaluate::match_truth;
+fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
+    // seed-000 §3: acceleration B-WIM is inaccurate per vehicle but its statistics repeat from
+    // one traffic sample to the next (mean error −5.9/−5.8/−6.0 % for three seeds). Three
+    // independent one-hour traffic seeds on the same road and calibration: the spreads must
+    // agree within 25 % of their mean and the biases within a third of the spread.
     let s = site(20_000.0);
-    let cal = calibrated(&s, 10, 3);
-    eprintln!(
-        "cal lanes {} trucks {:?} dist {:?}",
-        cal.lanes.len(),
-        cal.lanes.iter().map(|l| l.trucks).collect::<Vec<_>>(),
-        cal.lanes
-            .iter()
-            .map(|l| l.fad_distance_m)
-            .collect::<Vec<_>>()
-    );
-    let il = &cal.lanes[0].strain;
-    let th = bridgewatch::wim::il::theoretical_strain(
-        &s,
-        s.lanes[0].direction,
-        &s.lanes[0].weighing_channels,
-        0.01,
-    );
-    for x in [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0] {
-        eprintln!("IL {x}: cal {:.4e} th {:.4e}", il.at(x), th.at(x));
-    }
-    let traffic = TrafficGenerator::new(&s, 9).unwrap();
-    let (blocks, truths) = simulate(&s, 9, traffic, 3600.0);
-    let (recs, rej) = weigh(&s, Some(cal), &blocks);
-    let pairs = match_truth(&recs, &truths, NS_PER_S / 5);
-    let fv: Vec<f64> = recs.iter().filter_map(|r| r.free_vibration_hz).collect();
-    eprintln!(
-        "free vib {} of {}: mean {:.2} min {:.2} max {:.2}",
-        fv.len(),
-        recs.len(),
-        fv.iter().sum::<f64>() / fv.len() as f64,
-        fv.iter().fold(1e9f64, |a, b| a.min(*b)),
-        fv.iter().fold(0f64, |a, b| a.max(*b))
-    );
-    for (ri, ti) in pairs {
-        let (r, t) = (&recs[ri], &truths[ti]);
-        if r.axle_count() == t.axle_loads_n.len()
-            && (r.speed_mps / t.speed_mps - 1.0).abs() < 0.01
-            && r.spacings_m
-                .iter()
-                .zip(&t.spacings_m)
-                .all(|(a, b)| (a / b - 1.0).abs() < 0.02)
-        {
-            continue;
-        }
-        eprintln!(
-            "L{} {:>4}/{:<4} v {:.2}/{:.2} ({:+.2}%) gvw {:+6.1}% acc {:+6.1}% w {:?} vs {:?} sp {:?} vs {:?} flags {:?}",
-            t.lane,
-            t.class,
-            r.class,
-            r.speed_mps,
-            t.speed_mps,
-            100.0 * (r.speed_mps / t.speed_mps - 1.0),
-            100.0 * (r.strain.gvw_n / t.gvw_n - 1.0),
-            r.acceleration
-                .as_ref()
-                .map_or(f64::NAN, |a| 100.0 * (a.gvw_n / t.gvw_n - 1.0)),
-            r.strain
-                .axle_loads_n
-                .iter()
-                .map(|x| (x / 1e3).round())
-                .collect::<Vec<_>>(),
-            t.axle_loads_n
-                .iter()
-                .map(|x| (x / 1e3).round())
-                .collect::<Vec<_>>(),
-            r.spacings_m
-                .iter()
-                .map(|x| (x * 100.0).round() / 100.0)
-                .collect::<Vec<_>>(),
-            t.spacings_m
-                .iter()
-                .map(|x| (x * 100.0).round() / 100.0)
-                .collect::<Vec<_>>(),
-            r.flags.names()
+    let cal = calibrated(&s, CALIB_TRUCKS, CALIB_SEED);
+    let mut stats = Vec::new();
+    for seed in [21, 22, 23] {
+        let r = run_traffic(&s, &cal, seed, 3600.0);
+        let a = r.acceleration.expect("acceleration results");
+        println!(
+            "seed {seed}: n {} bias {:+.2} % spread {:.2} %",
+            a.n, a.gvw_bias_pct, a.gvw_spread_pct
         );
+        stats.push((a.gvw_bias_pct, a.gvw_spread_pct));
     }
-    for r in rej.iter().take(30) {
-        eprintln!(
-            "rej {:?} {} {} {}",
-            r.lane,
-            r.reason,
-            r.detail,
-            (r.start_ns - truths[0].arrival_ns) as f64 / 1e9
+    let mean_spread = stats.iter().map(|s| s.1).sum::<f64>() / 3.0;
+    for (bias, spread) in &stats {
+        assert!(
+            (spread - mean_spread).abs() < 0.25 * mean_spread,
+            "{stats:?}"
         );
+        let mean_bias = stats.iter().map(|s| s.0).sum::<f64>() / 3.0;
+        assert!((bias - mean_bias).abs() < mean_spread / 3.0, "{stats:?}");
     }
+}
+
+#[test]
+fn one_heavy_truck_in_lane_1_gives_one_record_and_no_lane_2_event() {
+    // The heaviest case for cross-talk: one loaded 5-axle truck alone in lane 1. Lane 2's
+    // weighing sensors see a third of its load and trigger; the engine must recognise that event
+    // as lane 1's echo: exactly one record, in lane 1, without MULTIPLE_PRESENCE, and no reject.
+    let s = site(20_000.0);
+    let truck = calibration_run(&s, 1, 5).into_iter().take(1);
+    let (blocks, truths) = simulate(&s, 5, truck, 8.0);
+    assert_eq!(truths.len(), 1);
+    let (recs, rej) = weigh(&s, None, &blocks);
+    assert_eq!(recs.len(), 1, "{recs:?}");
+    assert!(rej.is_empty(), "{rej:?}");
+    assert_eq!(recs[0].lane, 1);
+    assert_eq!(recs[0].axle_count(), 5);
+    assert!(
+        !recs[0]
+            .flags
+            .has(bridgewatch::model::WarningFlags::MULTIPLE_PRESENCE)
+    );
 }
