@@ -187,6 +187,14 @@ fn acceptance_figures_on_simulated_traffic() {
     assert_eq!(class(&r.strain.gross_weight), "A(5)");
     assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.group_of_axles).as_str()));
     assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.single_axle).as_str()));
+    // Free vibration: the first natural frequency of a simply supported span is
+    // π/(2L²)·√(EI/m) = π/72·√(35e9·0.114/7000) = 32.94 Hz at 20 °C (site file); the night of
+    // 1 January is colder, the deck stiffer (−0.17 %/°C on E, so f rises ~0.09 %/°C). Found in
+    // 96 % of records, mean 33.22 Hz, std 0.07 Hz.
+    let fv = r.free_vibration.expect("free vibration");
+    assert!(fv.n * 10 >= fv.of * 9, "{fv:?}");
+    assert!(fv.mean_hz > 32.94 && fv.mean_hz < 32.94 * 1.02, "{fv:?}");
+    assert!(fv.std_hz < 0.3, "{fv:?}");
     // Acceleration B-WIM is reported for every weighed truck.
     let acc = r.acceleration.as_ref().expect("acceleration results");
     assert!(acc.n + 20 >= r.strain.gross_weight.as_ref().unwrap().stats.n);

@@ -115,6 +115,19 @@ pub struct EvaluationReport {
     pub spacing_error: Option<ErrorStats>,
     /// Acceleration B-WIM, when records carry it.
     pub acceleration: Option<AccelerationReport>,
+    /// First natural frequency from the free vibration after each vehicle (all records).
+    pub free_vibration: Option<FrequencyStats>,
+}
+
+/// Statistics of the records' `free_vibration_hz`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FrequencyStats {
+    /// Records with a frequency.
+    pub n: usize,
+    /// Records in all.
+    pub of: usize,
+    pub mean_hz: f64,
+    pub std_hz: f64,
 }
 
 /// Relative error in percent.
@@ -214,6 +227,17 @@ pub fn evaluate(
         gross_weight: classify(Criterion::GrossWeight, &acc_gvw),
     });
     let matched = pairs.len();
+    let fv: Vec<f64> = records.iter().filter_map(|r| r.free_vibration_hz).collect();
+    let free_vibration = (fv.len() >= 2).then(|| {
+        let m = fv.iter().sum::<f64>() / fv.len() as f64;
+        let v = fv.iter().map(|f| (f - m) * (f - m)).sum::<f64>() / (fv.len() - 1) as f64;
+        FrequencyStats {
+            n: fv.len(),
+            of: records.len(),
+            mean_hz: m,
+            std_hz: v.sqrt(),
+        }
+    });
     EvaluationReport {
         options: *opts,
         detection: DetectionStats {
@@ -237,6 +261,7 @@ pub fn evaluate(
         speed_error: ErrorStats::of(&speed),
         spacing_error: ErrorStats::of(&spacing),
         acceleration,
+        free_vibration,
     }
 }
 
@@ -333,6 +358,13 @@ impl fmt::Display for EvaluationReport {
                 criterion_line(f, "gross weight", &a.gross_weight)?;
             }
             None => writeln!(f, "Acceleration B-WIM: no results")?,
+        }
+        if let Some(v) = &self.free_vibration {
+            writeln!(
+                f,
+                "Free vibration: first frequency in {} of {} records, mean {:.2} Hz, std {:.2} Hz",
+                v.n, v.of, v.mean_hz, v.std_hz
+            )?;
         }
         Ok(())
     }
@@ -443,6 +475,8 @@ mod tests {
         let acc = r.acceleration.as_ref().unwrap();
         let e2 = 100.0 * (0.9 * (1.0 + 7.0 / 360.0) - 1.0);
         assert!((acc.gvw_bias_pct - 0.5 * (-10.0 + e2)).abs() < 1e-9);
+        // No record carries a frequency here.
+        assert!(r.free_vibration.is_none());
         let text = r.to_text();
         assert!(
             text.contains("trucks in truth 3") && text.contains("no_axles 1"),
@@ -460,6 +494,7 @@ mod tests {
         let r = evaluate(&[], &[], &[], &EvaluateOptions::default());
         assert_eq!(r.detection.trucks_in_truth, 0);
         assert!(r.strain.gross_weight.is_none() && r.acceleration.is_none());
+        assert!(r.free_vibration.is_none());
         assert!(r.detection.axle_count_correct_pct.is_nan());
         let _ = r.to_text();
     }

@@ -33,8 +33,8 @@ impl ZeroTracker {
         for (b, xs) in self.baseline.iter_mut().zip(per_channel) {
             let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
             if !v.is_empty() {
-                v.sort_by(f64::total_cmp);
-                *b = v[v.len() / 2];
+                let m = v.len() / 2;
+                *b = *v.select_nth_unstable_by(m, f64::total_cmp).1;
             }
         }
         self.started = true;
@@ -83,11 +83,10 @@ impl NoiseTracker {
         if v.is_empty() {
             return;
         }
-        v.sort_by(f64::total_cmp);
-        let med = v[v.len() / 2];
+        let m = v.len() / 2;
+        let med = *v.select_nth_unstable_by(m, f64::total_cmp).1;
         let mut d: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
-        d.sort_by(f64::total_cmp);
-        let s = 1.4826 * d[d.len() / 2];
+        let s = 1.4826 * *d.select_nth_unstable_by(m, f64::total_cmp).1;
         self.mean = med;
         self.var = s * s;
     }
