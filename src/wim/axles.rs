@@ -4,10 +4,12 @@
 //! response (field-and-tools.md, SiWIM's `axles` module). The detector: a difference of two moving
 //! averages (short − long) removes the global response and keeps the peaks; a two-phase threshold
 //! follows — phase 1 keeps the maxima above a fraction of the event's highest peak (heavy axles),
-//! phase 2 lowers the level to catch light axles but accepts a candidate only when the other FAD
-//! sensor shows one at the delay the heavy axles fixed; maxima are qualified by a minimum
-//! separation and a dip between neighbours. Axles closer than `group_spacing_m` form a group; the
-//! class code has one digit per group (`113` = single, single, tridem).
+//! phase 2 lowers the level to catch light axles, takes candidates also from the
+//! vibration-cancelled pair ([`filtered_pair`]: the deck's first mode reaches both gauges in phase
+//! and cancels in their difference) and keeps a light candidate only where that pair confirms it,
+//! paired with the other sensor at the delay the heavy axles fixed; maxima are `signal::peaks`'
+//! qualified maxima thinned to a minimum separation. Axles closer than `group_spacing_m` form a
+//! group; the class code has one digit per group (`113` = single, single, tridem).
 
 use crate::signal::filter::{moving_average, moving_average_difference, top_hat};
 use crate::signal::peaks::{PeakParams, qualified_peaks as signal_peaks};
@@ -56,7 +58,7 @@ pub struct AxleTimes {
     pub uncertain: bool,
     /// Delay FAD1 → FAD2 from the heavy axles, samples.
     pub lag: f64,
-    /// Highest filtered FAD value of the event (the locality measure of [`locality`]).
+    /// Highest filtered FAD value of the event.
     pub top: f64,
 }
 

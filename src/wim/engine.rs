@@ -3,10 +3,12 @@
 //! [`WimEngine::push_block`] runs the stages of this room over every sample: zero-level tracking
 //! ([`super::offset`]), per-lane triggers over a sample ring ([`super::split`]); when an event
 //! closes it runs FAD axle detection ([`super::axles`]), speed ([`super::speed`]), strain Moses
-//! ([`super::weigh`]) and acceleration Moses ([`super::accel`]), and emits one
-//! [`WimOutput::Vehicle`] per vehicle (an event holding two vehicles separated by a long gap is
-//! split) or a [`WimOutput::Rejected`] with its reason. Deterministic; bad data gives flags or
-//! rejections, never a panic.
+//! ([`super::weigh`], dropping ghost axles of almost no load), the first natural frequency of the
+//! free vibration after the vehicle (`signal::modal`) and acceleration Moses ([`super::accel`]),
+//! and emits one [`WimOutput::Vehicle`] per vehicle (an event holding two vehicles separated by a
+//! long gap is split) or a [`WimOutput::Rejected`] with its reason. An event that is only another
+//! lane's cross-talk (the deck spreads a heavy truck's load across its width) is dropped.
+//! Deterministic; bad data gives flags or rejections, never a panic.
 
 use super::axles::{self, AxleParams};
 use super::calibrate::Calibration;

@@ -5,7 +5,8 @@
 //! [`axles`] (FAD axle detection, spacings, groups, class) → [`weigh`] (Moses least squares on the
 //! strain influence line) and [`accel`] (seed-000's acceleration-based B-WIM on derived
 //! acceleration). [`calibrate`] builds influence lines from trucks of known weight, [`cost323`]
-//! scores the result against ground truth, and [`engine`] wires the stages into a streaming
+//! scores the result against ground truth, [`evaluate`] matches records to truths and reports
+//! detection statistics and COST 323 classes, and [`engine`] wires the stages into a streaming
 //! processor. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
 
 pub mod accel;
