@@ -175,9 +175,9 @@ fn acceptance_figures_on_simulated_traffic() {
         "{}",
         d.axle_count_correct_pct
     );
-    // Speed within 1 % for ≥ 95 % (target met: 95.4 %) — asserted at 93 %.
+    // Speed within 1 % for ≥ 95 % (95.4 % here; 94.8–96.1 % on the 1 h seeds) — asserted at 93 %.
     assert!(d.speed_within_pct >= 93.0, "{}", d.speed_within_pct);
-    // Spacings within 2 % for ≥ 95 %: NOT met — 83.6 % reached (a 1.3 m tridem spacing allows
+    // Spacings within 2 % for ≥ 95 %: NOT met — 83.2 % reached (a 1.3 m tridem spacing allows
     // 2.6 cm, half a sample at 24 m/s; see docs/wim.md) — asserted at 80 %.
     assert!(d.spacings_within_pct >= 80.0, "{}", d.spacings_within_pct);
     // Strain B-WIM: gross weight A(5), groups and single axles at least B+(7).
@@ -213,10 +213,15 @@ fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
         let r = run_traffic(&s, &cal, seed, 3600.0);
         let a = r.acceleration.expect("acceleration results");
         println!(
-            "seed {seed}: n {} bias {:+.2} % spread {:.2} %",
-            a.n, a.gvw_bias_pct, a.gvw_spread_pct
+            "seed {seed}: n {} bias {:+.2} % spread {:.2} % (axle count right {:.2} %, speed within 1 % {:.2} %)",
+            a.n,
+            a.gvw_bias_pct,
+            a.gvw_spread_pct,
+            r.detection.axle_count_correct_pct,
+            r.detection.speed_within_pct
         );
         stats.push((a.gvw_bias_pct, a.gvw_spread_pct));
+        assert!(r.detection.axle_count_correct_pct >= 96.0, "seed {seed}");
     }
     let mean_spread = stats.iter().map(|s| s.1).sum::<f64>() / 3.0;
     for (bias, spread) in &stats {

@@ -159,7 +159,7 @@ impl WimEngine {
             long_window: odd(0.03 * fs),
             tophat_window: odd(0.04 * fs),
             heavy_ratio: 0.3,
-            light_ratio: 0.1,
+            light_ratio: 0.07,
             k_sigma: 6.0,
             dip: 0.7,
             min_separation: cfg.min_axle_spacing_m * fs / 50.0,
