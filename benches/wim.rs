@@ -1,9 +1,11 @@
 //! Criterion benchmarks of the `wim` room: the whole per-event path for a 5-axle truck.
 //!
-//! One iteration feeds a fresh engine three 1 s blocks (an idle one, then one articulated 5-axle truck)
-//! (zero tracking and triggers on all 16 channels × 1536 samples, then for the event: FAD axle
-//! detection, speed, strain Moses and acceleration Moses). Events per second = 1 / time per
-//! iteration. Target (issue 3): ≥ 2,000 events/s on one core.
+//! The engine first sees one idle 1 s block (its zero levels start there, once per stream, not
+//! per event); one iteration then feeds a clone of that engine the two 1 s blocks holding one
+//! articulated 5-axle truck: zero tracking and triggers on all 16 channels × 1024 samples, then
+//! for the event the cross-talk check, FAD axle detection, speed, strain Moses (with the
+//! ghost-axle pass), the free-vibration fit and acceleration Moses. Events per second = 1 / time
+//! per iteration. Target (issue 3): ≥ 2,000 events/s on one core.
 
 use bridgewatch::config::Site;
 use bridgewatch::model::NS_PER_S;
@@ -17,14 +19,18 @@ fn per_event(c: &mut Criterion) {
     let t0 = 1_400_000_000 * NS_PER_S;
     let truth = testkit::artic5(0, 1, t0 + 1_200_000_000, 22.0);
     let blocks = testkit::render(&site, &SynthParams::default(), &[truth], t0, 0, 3);
-    let engine = WimEngine::new(&site, None).expect("engine");
+    let mut engine = WimEngine::new(&site, None).expect("engine");
+    assert!(
+        engine.push_block(&blocks[0]).is_empty(),
+        "the first block is idle"
+    );
     let mut g = c.benchmark_group("wim");
     g.throughput(Throughput::Elements(1));
     g.bench_function("event_5_axle_truck", |b| {
         b.iter(|| {
             let mut e = engine.clone();
             let mut n = 0;
-            for blk in &blocks {
+            for blk in &blocks[1..] {
                 n += e
                     .push_block(black_box(blk))
                     .iter()

@@ -484,8 +484,8 @@ impl WimEngine {
     fn free_vibration(&self, sum: &[f64], s_first: &[f64], last_offset_m: f64) -> Option<f64> {
         let l = self.site.bridge.length_m();
         let i = s_first.iter().position(|s| s - last_offset_m > l + 0.05)?;
-        // At most 0.2 s: enough cycles of a short span's first mode, and a bounded cost.
-        let x = &sum[i..sum.len().min(i + (0.2 * self.fs) as usize)];
+        // At most 0.15 s: enough cycles of a short span's first mode, and a bounded cost.
+        let x = &sum[i..sum.len().min(i + (0.15 * self.fs) as usize)];
         if (x.len() as f64) < self.cfg.free_vibration_min_s * self.fs {
             return None;
         }
