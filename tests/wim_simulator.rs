@@ -202,8 +202,10 @@ fn acceptance_figures_on_simulated_traffic() {
 
 #[test]
 fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
-    // seed-000 §3: acceleration B-WIM is inaccurate per vehicle but its statistics repeat from
-    // one traffic sample to the next (mean error −5.9/−5.8/−6.0 % for three seeds). Three
+    // seed-000 §3.4: acceleration B-WIM is inaccurate per vehicle but its statistics repeat from
+    // one traffic sample to the next (mean error −5.9/−5.8/−6.0 % on a smooth road,
+    // −61.5/−61.8/−61.7 % on class A, three sets each). Measured here (class A): bias
+    // +21.7/+28.2/+25.0 %, spread 56.4/62.5/59.6 %. Three
     // independent one-hour traffic seeds on the same road and calibration: the spreads must
     // agree within 25 % of their mean and the biases within a third of the spread.
     let s = site(20_000.0);
