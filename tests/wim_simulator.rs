@@ -190,7 +190,7 @@ fn acceptance_figures_on_simulated_traffic() {
     // Free vibration: the first natural frequency of a simply supported span is
     // π/(2L²)·√(EI/m) = π/72·√(35e9·0.114/7000) = 32.94 Hz at 20 °C (site file); the night of
     // 1 January is colder, the deck stiffer (−0.17 %/°C on E, so f rises ~0.09 %/°C). Found in
-    // 96 % of records, mean 33.22 Hz, std 0.09 Hz.
+    // 97 % of records, mean 33.22 Hz, std 0.10 Hz.
     let fv = r.free_vibration.expect("free vibration");
     assert!(fv.n * 10 >= fv.of * 9, "{fv:?}");
     assert!(fv.mean_hz > 32.94 && fv.mean_hz < 32.94 * 1.02, "{fv:?}");

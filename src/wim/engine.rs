@@ -494,7 +494,9 @@ impl WimEngine {
             max_iterations: 12,
             ..DampedFitParams::new(lo, hi)
         };
-        let fit = fit_damped_sinusoid(x, self.fs, params).ok()?;
+        // Pairs averaged to fs/2 (gain cos(πf/fs) = 0.98 at 33 Hz): half the cost of the fit.
+        let dec: Vec<f64> = x.chunks_exact(2).map(|p| 0.5 * (p[0] + p[1])).collect();
+        let fit = fit_damped_sinusoid(&dec, 0.5 * self.fs, params).ok()?;
         let f = fit.natural_freq_hz;
         (f.is_finite()
             && (lo..=hi).contains(&f)
