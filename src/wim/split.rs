@@ -88,6 +88,8 @@ pub struct SampleRing {
     cap: usize,
     /// Next global index to be written.
     next: u64,
+    /// Its slot, `next % cap` (kept so the per-sample push needs no division).
+    slot: usize,
     data: Vec<Vec<f32>>,
     valid: Vec<Vec<bool>>,
 }
@@ -97,6 +99,7 @@ impl SampleRing {
         Self {
             cap,
             next: 0,
+            slot: 0,
             data: vec![vec![0.0; cap]; channels],
             valid: vec![vec![false; cap]; channels],
         }
@@ -115,15 +118,18 @@ impl SampleRing {
     /// Append one sample of every channel.
     #[inline]
     pub fn push(&mut self, ci: usize, x: f32, ok: bool) {
-        let k = (self.next % self.cap as u64) as usize;
-        self.data[ci][k] = x;
-        self.valid[ci][k] = ok;
+        self.data[ci][self.slot] = x;
+        self.valid[ci][self.slot] = ok;
     }
 
     /// Advance after every channel's sample was pushed.
     #[inline]
     pub fn advance(&mut self) {
         self.next += 1;
+        self.slot += 1;
+        if self.slot == self.cap {
+            self.slot = 0;
+        }
     }
 
     /// Samples `[start, end)` of channel `ci` (invalid ones as NaN), if still held.
@@ -148,6 +154,7 @@ impl SampleRing {
     /// Forget everything and restart at global index `next`.
     pub fn reset(&mut self, next: u64) {
         self.next = next;
+        self.slot = (next % self.cap as u64) as usize;
         for v in &mut self.valid {
             v.iter_mut().for_each(|b| *b = false);
         }
