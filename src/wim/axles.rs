@@ -269,35 +269,9 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
             _ => kept.push(a),
         }
     }
-    // Timing from the vibration-free signal: its peak within ±2 samples of the candidate, by a
-    // parabola (the vibration shifts the peak of `f` by a fraction of a sample; ±1 finds too
-    // few, ±3 and more reach the neighbouring structure).
-    let refine = |x: f64, gs: &[f64]| -> f64 {
-        if !g_ok {
-            return x;
-        }
-        let i = x.round();
-        let r = 2usize;
-        if i < (r + 1) as f64 || i as usize + r + 1 >= gs.len() {
-            return x;
-        }
-        let i = i as usize;
-        let j = (i - r..=i + r)
-            .max_by(|a, b| gs[*a].total_cmp(&gs[*b]))
-            .unwrap_or(i);
-        if j == i - r || j == i + r || gs[j] <= 0.0 {
-            return x;
-        }
-        let (a, b, c) = (gs[j - 1], gs[j], gs[j + 1]);
-        let d = a - 2.0 * b + c;
-        if d >= 0.0 {
-            return x;
-        }
-        j as f64 + (0.5 * (a - c) / d).clamp(-0.5, 0.5)
-    };
     AxleTimes {
-        t1: kept.iter().map(|a| refine(a.0, g[0])).collect(),
-        t2: kept.iter().map(|a| refine(a.1, g[1])).collect(),
+        t1: kept.iter().map(|a| a.0).collect(),
+        t2: kept.iter().map(|a| a.1).collect(),
         uncertain: uncertain || extra,
         lag,
         top,
