@@ -1,0 +1,258 @@
+//! Issue 3's acceptance figures for the B-WIM engine on REAL simulator output.
+//!
+//! The chain is the product's: `vbi::traffic::calibration_run` (ten known 5-axle trucks and one
+//! 2-axle, lane 1) → `vbi::sim::Simulator` → `wim::calibrate::calibrate` (influence lines), then
+//! single-presence default-site traffic (ISO 8608 class A road, 2- to 5-axle trucks, sensor
+//! noise, both lanes) → `WimEngine` with those lines → `wim::evaluate::evaluate`. The wim room may
+//! not depend on vbi, so the glue lives here. `cargo test --test wim_simulator -- --nocapture`
+//! prints the reports quoted in docs/wim.md.
+
+use bridgewatch::config::Site;
+use bridgewatch::config::simulator::RoadProfileConfig;
+use bridgewatch::model::{Block, NS_PER_S, RejectedEvent, SourceItem, VehicleRecord, VehicleTruth};
+use bridgewatch::vbi::damage::DamageSchedule;
+use bridgewatch::vbi::road::lane_profiles;
+use bridgewatch::vbi::sim::Simulator;
+use bridgewatch::vbi::traffic::{TrafficGenerator, calibration_run};
+use bridgewatch::wim::calibrate::{self, CalibrationMethod};
+use bridgewatch::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
+use bridgewatch::wim::{Calibration, WimEngine, WimOutput};
+
+/// The default site on an ISO 8608 class A road with single-presence traffic at `vpd` vehicles a
+/// day (high, so that a short run holds a few hundred trucks).
+fn site(vpd: f64) -> Site {
+    let mut s = Site::default_site();
+    s.simulator.road.profile = RoadProfileConfig::Iso8608 {
+        class: "A".into(),
+        seed: 1,
+    };
+    s.simulator.traffic.single_presence = true;
+    s.simulator.traffic.vehicles_per_day = vpd;
+    s
+}
+
+/// Seed of the road surface: one road for calibration and traffic, as on a real bridge
+/// (`Simulator::new` would mix the run's seed into the road).
+const ROAD_SEED: u64 = 1;
+
+/// Blocks and truths of a simulation of `traffic` for `duration_s` on the fixed road.
+fn simulate(
+    site: &Site,
+    seed: u64,
+    traffic: impl Iterator<Item = VehicleTruth>,
+    duration_s: f64,
+) -> (Vec<Block>, Vec<VehicleTruth>) {
+    let start = site.simulator.environment.start_unix_s * NS_PER_S;
+    let roads = lane_profiles(site, ROAD_SEED).expect("road");
+    let sim = Simulator::with_roads(site, seed, traffic, DamageSchedule::new(&[]), roads)
+        .expect("simulator")
+        .until_ns(start + (duration_s * NS_PER_S as f64) as i64);
+    let mut blocks = Vec::new();
+    let mut truths = Vec::new();
+    for item in sim {
+        match item {
+            SourceItem::Block(b) => blocks.push(b),
+            SourceItem::Truth(t) => truths.push(t),
+            SourceItem::Temperature(_) => {}
+        }
+    }
+    (blocks, truths)
+}
+
+/// Calibrate the lines from `n` simulated calibration trucks (`vbi::traffic::calibration_run`:
+/// n loaded 5-axle trucks and one 2-axle, lane 1), each passing once in every lane, as a
+/// calibration crew drives its trucks over each lane: the run is repeated in lane 2 after it
+/// ends in lane 1.
+fn calibrated(site: &Site, n: usize, seed: u64) -> Calibration {
+    let lane1 = calibration_run(site, n, seed);
+    let first = lane1.first().unwrap().arrival_ns;
+    let shift = lane1.last().unwrap().arrival_ns - first + 8 * NS_PER_S;
+    let mut trucks = lane1.clone();
+    for lane in site.lanes.iter().skip(1) {
+        let base = trucks.last().unwrap().arrival_ns - first + shift
+            - (lane1.last().unwrap().arrival_ns - first);
+        for t in &lane1 {
+            let mut c = t.clone();
+            c.lane = lane.id;
+            c.id = trucks.len() as u64;
+            c.arrival_ns = t.arrival_ns + base;
+            trucks.push(c);
+        }
+    }
+    let start = site.simulator.environment.start_unix_s * NS_PER_S;
+    let last = trucks.last().unwrap().arrival_ns;
+    let dur = (last - start) as f64 / NS_PER_S as f64 + 6.0;
+    let (blocks, truths) = simulate(site, seed, trucks.into_iter(), dur);
+    calibrate::calibrate(site, &blocks, &truths, CalibrationMethod::Matrix, "test")
+        .expect("calibration")
+}
+
+/// Run the engine over `blocks`.
+fn weigh(
+    site: &Site,
+    cal: Option<Calibration>,
+    blocks: &[Block],
+) -> (Vec<VehicleRecord>, Vec<RejectedEvent>) {
+    let mut e = WimEngine::new(site, cal).expect("engine");
+    let mut out = Vec::new();
+    for b in blocks {
+        out.extend(e.push_block(b));
+    }
+    out.extend(e.flush());
+    let mut recs = Vec::new();
+    let mut rej = Vec::new();
+    for o in out {
+        match o {
+            WimOutput::Vehicle { record, .. } => recs.push(*record),
+            WimOutput::Rejected(r) => rej.push(r),
+        }
+    }
+    (recs, rej)
+}
+
+/// The whole chain: calibration from `calib_trucks` trucks (seed `calib_seed`), then
+/// `duration_s` of traffic (seed `traffic_seed`), evaluated.
+fn run_simulated(
+    site: &Site,
+    calib_trucks: usize,
+    calib_seed: u64,
+    traffic_seed: u64,
+    duration_s: f64,
+) -> (Calibration, EvaluationReport) {
+    let cal = calibrated(site, calib_trucks, calib_seed);
+    let r = run_traffic(site, &cal, traffic_seed, duration_s);
+    (cal, r)
+}
+
+/// `duration_s` of traffic (seed `traffic_seed`) weighed with `cal`, evaluated.
+fn run_traffic(
+    site: &Site,
+    cal: &Calibration,
+    traffic_seed: u64,
+    duration_s: f64,
+) -> EvaluationReport {
+    let traffic = TrafficGenerator::new(site, traffic_seed).expect("traffic");
+    let (blocks, truths) = simulate(site, traffic_seed, traffic, duration_s);
+    let (recs, rej) = weigh(site, Some(cal.clone()), &blocks);
+    // Truths still on (or short of) the bridge when the recording ends are not counted.
+    let end = blocks.last().map_or(0, |b| b.start_ns + b.duration_ns()) - 2 * NS_PER_S;
+    let opts = EvaluateOptions {
+        truth_until_ns: Some(end),
+        ..Default::default()
+    };
+    evaluate(&recs, &truths, &rej, &opts)
+}
+
+/// The default test site: calibration from 10 trucks per lane (seed 3), traffic seed 9.
+const CALIB_TRUCKS: usize = 10;
+const CALIB_SEED: u64 = 3;
+
+#[test]
+fn acceptance_figures_on_simulated_traffic() {
+    // Three hours of single-presence traffic at 20,000 vehicles a day (the night hours of the
+    // default daily profile, so ~650 trucks, 80 % in lane 1). Issue 3's targets and what the
+    // engine reaches on this run (figures in docs/wim.md; the asserts leave a small margin below
+    // the measured values, and say where a target is not met).
+    let s = site(20_000.0);
+    let (cal, r) = run_simulated(&s, CALIB_TRUCKS, CALIB_SEED, 9, 3.0 * 3600.0);
+    println!("{r}");
+    assert_eq!(cal.lanes.len(), 2, "both lanes calibrated");
+    let d = &r.detection;
+    assert!(d.trucks_in_truth > 400, "{}", d.trucks_in_truth);
+    // Every truck detected, (almost) no false records, no rejects (the lane-2 echoes of lane-1
+    // trucks are recognised as cross-talk and dropped). Measured: 0 missed, 1 unmatched of 651.
+    assert_eq!(d.missed, 0);
+    assert!(
+        d.unmatched_records * 100 <= d.trucks_in_truth,
+        "{}",
+        d.unmatched_records
+    );
+    assert!(d.rejects_by_reason.is_empty(), "{:?}", d.rejects_by_reason);
+    // Axle count: target ≥ 99 %, NOT met — 98.5 % reached (light empty trailers lose a tridem
+    // axle in the deck's vibration) — asserted at 97 %.
+    assert!(
+        d.axle_count_correct_pct >= 97.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
+    // Speed within 1 % for ≥ 95 % (95.4 % here; 94.8–96.1 % on the 1 h seeds) — asserted at 93 %.
+    assert!(d.speed_within_pct >= 93.0, "{}", d.speed_within_pct);
+    // Spacings within 2 % for ≥ 95 %: NOT met — 83.2 % reached (a 1.3 m tridem spacing allows
+    // 2.6 cm, half a sample at 24 m/s; see docs/wim.md) — asserted at 80 %.
+    assert!(d.spacings_within_pct >= 80.0, "{}", d.spacings_within_pct);
+    // Strain B-WIM: gross weight A(5), groups and single axles at least B+(7).
+    let class = |c: &Option<bridgewatch::wim::cost323::CriterionResult>| {
+        c.as_ref().and_then(|c| c.class.clone()).unwrap_or_default()
+    };
+    assert_eq!(class(&r.strain.gross_weight), "A(5)");
+    assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.group_of_axles).as_str()));
+    assert!(["A(5)", "B+(7)"].contains(&class(&r.strain.single_axle).as_str()));
+    // Free vibration: the first natural frequency of a simply supported span is
+    // π/(2L²)·√(EI/m) = π/72·√(35e9·0.114/7000) = 32.94 Hz at 20 °C (site file); the night of
+    // 1 January is colder, the deck stiffer (−0.17 %/°C on E, so f rises ~0.09 %/°C). Found in
+    // 97 % of records, mean 33.22 Hz, std 0.10 Hz.
+    let fv = r.free_vibration.expect("free vibration");
+    assert!(fv.n * 10 >= fv.of * 9, "{fv:?}");
+    assert!(fv.mean_hz > 32.94 && fv.mean_hz < 32.94 * 1.02, "{fv:?}");
+    assert!(fv.std_hz < 0.3, "{fv:?}");
+    // Acceleration B-WIM is reported for every weighed truck.
+    let acc = r.acceleration.as_ref().expect("acceleration results");
+    assert!(acc.n + 20 >= r.strain.gross_weight.as_ref().unwrap().stats.n);
+}
+
+#[test]
+fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
+    // seed-000 §3.4: acceleration B-WIM is inaccurate per vehicle but its statistics repeat from
+    // one traffic sample to the next (mean error −5.9/−5.8/−6.0 % on a smooth road,
+    // −61.5/−61.8/−61.7 % on class A, three sets each). Measured here (class A): bias
+    // +21.7/+28.2/+25.0 %, spread 56.4/62.5/59.6 %. Three
+    // independent one-hour traffic seeds on the same road and calibration: the spreads must
+    // agree within 25 % of their mean and the biases within a third of the spread.
+    let s = site(20_000.0);
+    let cal = calibrated(&s, CALIB_TRUCKS, CALIB_SEED);
+    let mut stats = Vec::new();
+    for seed in [21, 22, 23] {
+        let r = run_traffic(&s, &cal, seed, 3600.0);
+        let a = r.acceleration.expect("acceleration results");
+        println!(
+            "seed {seed}: n {} bias {:+.2} % spread {:.2} % (axle count right {:.2} %, speed within 1 % {:.2} %)",
+            a.n,
+            a.gvw_bias_pct,
+            a.gvw_spread_pct,
+            r.detection.axle_count_correct_pct,
+            r.detection.speed_within_pct
+        );
+        stats.push((a.gvw_bias_pct, a.gvw_spread_pct));
+        assert!(r.detection.axle_count_correct_pct >= 96.0, "seed {seed}");
+    }
+    let mean_spread = stats.iter().map(|s| s.1).sum::<f64>() / 3.0;
+    for (bias, spread) in &stats {
+        assert!(
+            (spread - mean_spread).abs() < 0.25 * mean_spread,
+            "{stats:?}"
+        );
+        let mean_bias = stats.iter().map(|s| s.0).sum::<f64>() / 3.0;
+        assert!((bias - mean_bias).abs() < mean_spread / 3.0, "{stats:?}");
+    }
+}
+
+#[test]
+fn one_heavy_truck_in_lane_1_gives_one_record_and_no_lane_2_event() {
+    // The heaviest case for cross-talk: one loaded 5-axle truck alone in lane 1. Lane 2's
+    // weighing sensors see a third of its load and trigger; the engine must recognise that event
+    // as lane 1's echo: exactly one record, in lane 1, without MULTIPLE_PRESENCE, and no reject.
+    let s = site(20_000.0);
+    let truck = calibration_run(&s, 1, 5).into_iter().take(1);
+    let (blocks, truths) = simulate(&s, 5, truck, 8.0);
+    assert_eq!(truths.len(), 1);
+    let (recs, rej) = weigh(&s, None, &blocks);
+    assert_eq!(recs.len(), 1, "{recs:?}");
+    assert!(rej.is_empty(), "{rej:?}");
+    assert_eq!(recs[0].lane, 1);
+    assert_eq!(recs[0].axle_count(), 5);
+    assert!(
+        !recs[0]
+            .flags
+            .has(bridgewatch::model::WarningFlags::MULTIPLE_PRESENCE)
+    );
+}
