@@ -950,6 +950,7 @@ fn calibration(site: &Site) -> Calibration {
                 trucks: 10,
                 temperature_range_c: [12.0, 18.0],
                 speed_range_mps: [20.0, 25.0],
+                fad_distance_m: None,
             })
             .collect(),
     }

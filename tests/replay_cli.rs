@@ -124,6 +124,33 @@ async fn calibrate_replay_twice_and_truncated() {
         "{n1} records for {truth_count} vehicles"
     );
 
+    // evaluate: the stored records against the recording's truth. COST 323 class A(5) for the
+    // gross weight is issue 3's target (tests/wim_simulator.rs checks it on 3 h of traffic);
+    // ten minutes of trucks must at least be all found, with the mean error inside ±5 %.
+    let report = ok(&bw(&[
+        "evaluate",
+        "--recording",
+        p(&rec),
+        "--db",
+        p(&db),
+        "--json",
+    ]));
+    let r: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let det = &r["detection"];
+    let in_truth = det["trucks_in_truth"].as_u64().unwrap();
+    assert!(in_truth > 50 && in_truth <= truth_count as u64, "{det}");
+    assert!(
+        det["detected"].as_u64().unwrap() as f64 >= 0.95 * in_truth as f64,
+        "{det}"
+    );
+    let gvw = &r["strain"]["gross_weight"]["stats"];
+    assert!(gvw["mean_pct"].as_f64().unwrap().abs() < 5.0, "{gvw}");
+    let text = ok(&bw(&["evaluate", "--recording", p(&rec), "--db", p(&db)]));
+    assert!(
+        text.contains("gross weight") && text.contains("class"),
+        "{text}"
+    );
+
     // The same file again adds nothing.
     let second = ok(&bw(&["replay", p(&rec), "--db", p(&db), "--json"]));
     let s2: serde_json::Value = serde_json::from_str(&second).unwrap();

@@ -1,7 +1,7 @@
 //! Issue 3's acceptance figures for the B-WIM engine on REAL simulator output.
 //!
 //! The chain is the product's: `vbi::traffic::calibration_run` (ten known 5-axle trucks and one
-//! 2-axle, lane 1) → `vbi::sim::Simulator` → `wim::calibrate::calibrate` (influence lines), then
+//! 2-axle, in every lane) → `vbi::sim::Simulator` → `wim::calibrate::calibrate` (influence lines), then
 //! single-presence default-site traffic (ISO 8608 class A road, 2- to 5-axle trucks, sensor
 //! noise, both lanes) → `WimEngine` with those lines → `wim::evaluate::evaluate`. The wim room may
 //! not depend on vbi, so the glue lives here. `cargo test --test wim_simulator -- --nocapture`
@@ -60,25 +60,10 @@ fn simulate(
 }
 
 /// Calibrate the lines from `n` simulated calibration trucks (`vbi::traffic::calibration_run`:
-/// n loaded 5-axle trucks and one 2-axle, lane 1), each passing once in every lane, as a
-/// calibration crew drives its trucks over each lane: the run is repeated in lane 2 after it
-/// ends in lane 1.
+/// n loaded 5-axle trucks and one 2-axle, each crossing alone, in every lane in turn, as a
+/// calibration crew drives its trucks over each lane).
 fn calibrated(site: &Site, n: usize, seed: u64) -> Calibration {
-    let lane1 = calibration_run(site, n, seed);
-    let first = lane1.first().unwrap().arrival_ns;
-    let shift = lane1.last().unwrap().arrival_ns - first + 8 * NS_PER_S;
-    let mut trucks = lane1.clone();
-    for lane in site.lanes.iter().skip(1) {
-        let base = trucks.last().unwrap().arrival_ns - first + shift
-            - (lane1.last().unwrap().arrival_ns - first);
-        for t in &lane1 {
-            let mut c = t.clone();
-            c.lane = lane.id;
-            c.id = trucks.len() as u64;
-            c.arrival_ns = t.arrival_ns + base;
-            trucks.push(c);
-        }
-    }
+    let trucks = calibration_run(site, n, seed);
     let start = site.simulator.environment.start_unix_s * NS_PER_S;
     let last = trucks.last().unwrap().arrival_ns;
     let dur = (last - start) as f64 / NS_PER_S as f64 + 6.0;

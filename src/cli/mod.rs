@@ -6,6 +6,7 @@ use std::process::ExitCode;
 pub mod analyze;
 pub mod calibrate;
 pub mod damage_spec;
+pub mod evaluate;
 pub mod replay;
 pub mod run;
 pub mod simulate;
@@ -37,6 +38,8 @@ pub enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Weigh every vehicle of a recording and store the records in SQLite.
     Replay(replay::ReplayArgs),
+    /// Compare the stored records of a replayed recording with its ground truth (COST 323).
+    Evaluate(evaluate::EvaluateArgs),
     /// Time–frequency (CWT) and EMD analysis of one recorded event: JSON and SVG plots.
     Analyze(analyze::AnalyzeArgs),
 }
@@ -50,6 +53,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args).map(|()| None),
         Command::Calibrate(args) => calibrate::run(args).map(|()| None),
         Command::Replay(args) => replay::run(args),
+        Command::Evaluate(args) => evaluate::run(args).map(|()| None),
         Command::Analyze(args) => analyze::run(args).map(|()| None),
     };
     match result {

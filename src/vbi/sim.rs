@@ -172,6 +172,10 @@ struct Pending {
     arrival_s: f64,
 }
 
+/// The run seed [`Simulator::new`] gives [`crate::vbi::road::lane_profiles`]: fixed, so the road
+/// is a property of the site (`road.profile.seed`), not of the run.
+pub const ROAD_RUN_SEED: u64 = 0;
+
 /// The simulator as a stream of [`SourceItem`]s.
 pub struct Simulator<I: Iterator<Item = VehicleTruth>> {
     site: Site,
@@ -198,16 +202,19 @@ pub struct Simulator<I: Iterator<Item = VehicleTruth>> {
 }
 
 impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
-    /// A simulator on the site's configured road (`road.profile`: one profile per lane,
-    /// generated once from `seed` by [`crate::vbi::road::lane_profiles`]; a CSV road needs
+    /// A simulator on the site's configured road (`road.profile`: one profile per lane from the
+    /// road's own `seed`, by [`crate::vbi::road::lane_profiles`]; a CSV road needs
     /// [`Simulator::with_roads`] with profiles from `lane_profiles_with_csv`).
+    ///
+    /// The road does not depend on the run's `seed`: as on a real bridge it is the same for a
+    /// calibration run, for traffic, and after a daemon restart (which varies the run seed).
     pub fn new(
         site: &Site,
         seed: u64,
         traffic: I,
         damage: DamageSchedule,
     ) -> Result<Self, VbiError> {
-        let roads = crate::vbi::road::lane_profiles(site, seed)?;
+        let roads = crate::vbi::road::lane_profiles(site, ROAD_RUN_SEED)?;
         Self::with_roads(site, seed, traffic, damage, roads)
     }
 
