@@ -279,8 +279,21 @@ fn kill_minus_nine_loses_nothing_and_restart_continues() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = site_file(dir.path(), "site.toml", None);
     let db = dir.path().join("bw.db");
-    let d = Daemon::start(&cfg, &db, &[]);
+    let raw = dir.path().join("raw");
+    let d = Daemon::start(&cfg, &db, &["--record", raw.to_str().unwrap()]);
     d.wait_for("40 trucks", Duration::from_secs(180), |s| vehicles(s) >= 40);
+    let metrics = {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let url = format!("http://127.0.0.1:{}/metrics", d.port);
+        rt.block_on(async { reqwest::get(&url).await.unwrap().text().await.unwrap() })
+    };
+    assert!(
+        metrics.contains("bridgewatch_queue_depth{queue=\"batches\"}"),
+        "{metrics}"
+    );
     // Committed before the kill: what the API reads back from the store.
     let before = d.get("/api/v1/vehicles?limit=1000&order=asc").unwrap();
     let before: Vec<(i64, i64)> = before["items"]
@@ -318,6 +331,23 @@ fn kill_minus_nine_loses_nothing_and_restart_continues() {
     assert!(after.iter().any(|k| k.0 > last_before));
     let (code, err) = d.stop("-TERM");
     assert_eq!(code, Some(0), "{err}");
+
+    // The raw recording (--record): hourly MCAP files that read back as blocks, the file cut by
+    // the kill included (truncated, read up to the cut).
+    let mut blocks = 0;
+    let files: Vec<_> = std::fs::read_dir(&raw)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(!files.is_empty());
+    for f in &files {
+        for item in bridgewatch::ingest::mcap::McapSource::open(f).unwrap() {
+            if let Ok(bridgewatch::model::SourceItem::Block(_)) = item {
+                blocks += 1;
+            }
+        }
+    }
+    assert!(blocks > 100, "{blocks} blocks recorded in {files:?}");
 }
 
 #[test]

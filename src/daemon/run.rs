@@ -252,6 +252,7 @@ pub async fn run(
                         summary.source_end = Some(why);
                     }
                     WriterMsg::Batch(batch) => {
+                        metrics.set_queue_depth("batches", batch_rx.len());
                         if !ready {
                             ready = true;
                             live.update_ingest(|s| s.ready = true);
