@@ -4,54 +4,17 @@
 
 use bridgewatch::analysis::{Crossing, FrequencyTrackParams, track_frequency};
 use bridgewatch::config::Site;
-use bridgewatch::model::{G, VehicleKind};
 use bridgewatch::vbi::coupled::CoupledSystem;
 use bridgewatch::vbi::road::lane_profiles;
 use bridgewatch::vbi::sim::CrossingSetup;
-use bridgewatch::vbi::vehicle::{AxleParameters, AxleSpec, BodySpec, VehicleBuilder, VehicleModel};
+use bridgewatch::vbi::vehicle::{VehicleModel, seed004_lab_vehicle};
 
 const SPEED: f64 = 0.93; // seed-004 Table 2
-const WHEELBASE: f64 = 0.4;
+const WHEELBASE: f64 = bridgewatch::vbi::vehicle::SEED004_WHEELBASE_M;
 
-/// seed-004 Table 2 vehicle: a rigid body (m = 21.35 kg, I = 0.38 kg·m², d = 0.4 m) on two
-/// springs k1 (front), k2 (rear) acting on the beam directly, the CG where bounce and pitch
-/// decouple, a1 = k2·d/(k1 + k2) behind the front axle (seed-004_freq.md §4.3; the same model
-/// as vbi::coupled's parked-vehicle test). Returns the model and a1.
+/// seed-004 Table 2 vehicle and its a1 ([`bridgewatch::vbi::vehicle::seed004_lab_vehicle`]).
 fn lab_vehicle(k1: f64, k2: f64) -> (VehicleModel, f64) {
-    let a1 = k2 * WHEELBASE / (k1 + k2);
-    let w = 21.35 * G;
-    let spring = |k| AxleParameters {
-        unsprung_mass_kg: 0.0,
-        suspension_stiffness_n_per_m: 0.0,
-        suspension_damping_ns_per_m: 0.0,
-        tyre_stiffness_n_per_m: k,
-    };
-    let model = VehicleBuilder {
-        kind: VehicleKind::HalfCar,
-        bodies: vec![BodySpec {
-            mass_kg: 21.35,
-            pitch_inertia_kg_m2: Some(0.38),
-            cg_offset_m: a1,
-        }],
-        axles: vec![
-            AxleSpec {
-                body: 0,
-                offset_m: 0.0,
-                static_load_n: w * k1 / (k1 + k2),
-                params: spring(k1),
-            },
-            AxleSpec {
-                body: 0,
-                offset_m: WHEELBASE,
-                static_load_n: w * k2 / (k1 + k2),
-                params: spring(k2),
-            },
-        ],
-        fifth_wheel: None,
-    }
-    .build()
-    .unwrap();
-    (model, a1)
+    seed004_lab_vehicle(k1, k2).unwrap()
 }
 
 struct Run {

@@ -956,8 +956,6 @@ pub fn frequencies_with_share(m: &DMatrix<f64>, k: &DMatrix<f64>, nb: usize) -> 
 mod tests {
     use super::*;
     use crate::config::Bridge;
-    use crate::model::VehicleKind;
-    use crate::vbi::vehicle::{AxleParameters, AxleSpec, BodySpec, VehicleBuilder};
 
     /// seed-004 Table 1 laboratory beam: 5.4 m steel, EI = 2.26e11·5.77e-7, μ = 7800·6.7e-3.
     fn lab_bridge(elements: usize) -> Bridge {
@@ -977,43 +975,9 @@ mod tests {
         }
     }
 
-    /// seed-004 Table 2 vehicle: a rigid body (m = 21.35 kg, I = 0.38 kg·m², d = 0.4 m) on two
-    /// springs k1 (front), k2 (rear) that act on the beam directly; CG where bounce and pitch
-    /// decouple, a1 = k2·d/(k1 + k2) behind the front axle (seed-004_freq.md §4.3).
+    /// seed-004 Table 2 vehicle ([`crate::vbi::vehicle::seed004_lab_vehicle`]).
     fn lab_vehicle(k1: f64, k2: f64) -> VehicleModel {
-        let a1 = k2 * 0.4 / (k1 + k2);
-        let w = 21.35 * crate::model::G;
-        let spring = |k| AxleParameters {
-            unsprung_mass_kg: 0.0,
-            suspension_stiffness_n_per_m: 0.0,
-            suspension_damping_ns_per_m: 0.0,
-            tyre_stiffness_n_per_m: k,
-        };
-        VehicleBuilder {
-            kind: VehicleKind::HalfCar,
-            bodies: vec![BodySpec {
-                mass_kg: 21.35,
-                pitch_inertia_kg_m2: Some(0.38),
-                cg_offset_m: a1,
-            }],
-            axles: vec![
-                AxleSpec {
-                    body: 0,
-                    offset_m: 0.0,
-                    static_load_n: w * k1 / (k1 + k2),
-                    params: spring(k1),
-                },
-                AxleSpec {
-                    body: 0,
-                    offset_m: 0.4,
-                    static_load_n: w * k2 / (k1 + k2),
-                    params: spring(k2),
-                },
-            ],
-            fifth_wheel: None,
-        }
-        .build()
-        .unwrap()
+        crate::vbi::vehicle::seed004_lab_vehicle(k1, k2).unwrap().0
     }
 
     /// Parked at mid-span (CG at L/2), V1 and V2 lower the bridge's first frequency, V1 more

@@ -476,6 +476,53 @@ impl VehicleModel {
     }
 }
 
+/// Wheelbase of seed-004's lab vehicles, m (Table 2).
+pub const SEED004_WHEELBASE_M: f64 = 0.4;
+
+/// seed-004 Table 2 lab vehicle: a rigid body (m = 21.35 kg, I = 0.38 kg·m², d = 0.4 m) on two
+/// springs `k1` (front) and `k2` (rear) that act on the beam directly, with the CG where bounce
+/// and pitch decouple, a1 = k2·d/(k1 + k2) behind the front axle (seed-004_freq.md §4.3).
+/// Returns the model and a1, m.
+pub fn seed004_lab_vehicle(
+    k1_n_per_m: f64,
+    k2_n_per_m: f64,
+) -> Result<(VehicleModel, f64), VbiError> {
+    let (k1, k2) = (k1_n_per_m, k2_n_per_m);
+    let a1 = k2 * SEED004_WHEELBASE_M / (k1 + k2);
+    let w = 21.35 * crate::model::G;
+    let spring = |k| AxleParameters {
+        unsprung_mass_kg: 0.0,
+        suspension_stiffness_n_per_m: 0.0,
+        suspension_damping_ns_per_m: 0.0,
+        tyre_stiffness_n_per_m: k,
+    };
+    let model = VehicleBuilder {
+        kind: VehicleKind::HalfCar,
+        bodies: vec![BodySpec {
+            mass_kg: 21.35,
+            pitch_inertia_kg_m2: Some(0.38),
+            cg_offset_m: a1,
+        }],
+        axles: vec![
+            AxleSpec {
+                body: 0,
+                offset_m: 0.0,
+                static_load_n: w * k1 / (k1 + k2),
+                params: spring(k1),
+            },
+            AxleSpec {
+                body: 0,
+                offset_m: SEED004_WHEELBASE_M,
+                static_load_n: w * k2 / (k1 + k2),
+                params: spring(k2),
+            },
+        ],
+        fifth_wheel: None,
+    }
+    .build()?;
+    Ok((model, a1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
