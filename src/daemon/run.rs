@@ -257,14 +257,20 @@ pub async fn run(
                             ready = true;
                             live.update_ingest(|s| s.ready = true);
                         }
+                        let weighed = !batch.vehicles.is_empty();
                         write_batch(
                             &store, &alerter, &mut monitor, &live, &metrics, &site,
                             origin_unix_s, batch, &lost, &mut summary, &mut recent_truths,
                         ).await;
-                        if let Some(at) = monitor.snapshot().at_ns
+                        if !weighed {
+                            continue;
+                        }
+                        // One snapshot per batch with vehicles: for the API, and into the
+                        // history at most every `snapshot_interval_s` of data time.
+                        let snap = monitor.snapshot();
+                        if let Some(at) = snap.at_ns
                             && last_snapshot_ns.is_none_or(|t| at - t >= snapshot_every_ns)
                         {
-                            let snap = monitor.snapshot();
                             match serde_json::to_value(&snap) {
                                 Ok(v) => match store.insert_snapshot(at, &v).await {
                                     Ok(_) => last_snapshot_ns = Some(at),
@@ -273,6 +279,7 @@ pub async fn run(
                                 Err(e) => tracing::error!(error = %e, "encoding an indicator snapshot failed"),
                             }
                         }
+                        live.set_snapshot(Some(snap));
                     }
                 }
             }
@@ -433,8 +440,9 @@ fn weigh_loop(
     }
 }
 
-/// Monitor, alarms, then the batch with its checkpoint in one transaction. A store failure is
-/// retried with backoff: the batch is never dropped (the pipeline waits behind it).
+/// Monitor, alarms, then the batch with its checkpoint in one transaction, then the live status
+/// and metrics. A store failure is retried with backoff: the batch is never dropped (the
+/// pipeline waits behind it).
 #[allow(clippy::too_many_arguments)]
 async fn write_batch(
     store: &Store,
@@ -554,9 +562,6 @@ async fn write_batch(
             s.last_vehicle_ns = Some(r.time_ns);
         }
     });
-    if !batch.vehicles.is_empty() {
-        live.set_snapshot(Some(monitor.snapshot()));
-    }
 }
 
 async fn handle_command(
