@@ -252,6 +252,34 @@ fn stiffness_loss_raises_an_alarm_and_a_webhook_healthy_does_not() {
         (started - origin) / 1_000_000_000
     );
 
+    // An operator acknowledges it through the API (bearer token), which the daemon applies to
+    // the monitor and the store; without the token it is refused.
+    let id = list[0]["id"].as_i64().unwrap();
+    let post = |token: Option<&str>| {
+        let url = format!("http://127.0.0.1:{}/api/v1/alarms/{id}/ack", damaged.port);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let mut req = reqwest::Client::new()
+                .post(&url)
+                .header("content-type", "application/json")
+                .body(r#"{"by": "e2e operator"}"#);
+            if let Some(t) = token {
+                req = req.bearer_auth(t);
+            }
+            let r = req.send().await.unwrap();
+            let status = r.status().as_u16();
+            (status, r.json::<serde_json::Value>().await.unwrap())
+        })
+    };
+    assert_eq!(post(None).0, 401);
+    let (status, row) = post(Some("t0ken"));
+    assert_eq!(status, 200, "{row}");
+    assert_eq!(row["state"], "acknowledged", "{row}");
+    assert_eq!(row["acked_by"], "e2e operator");
+
     // The healthy daemon, over at least as many trucks, raised nothing.
     let n_damaged = vehicles(&damaged.status().unwrap());
     healthy.wait_for("healthy trucks", Duration::from_secs(240), |s| {
