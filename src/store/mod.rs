@@ -31,7 +31,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 pub use alarms::{AlarmEventRow, AlarmFilter, AlarmRow, AlarmState, AlarmTransition, AlertNotice};
 pub use codec::{SIGNALS_FORMAT, decode_signals, encode_signals};
 pub use misc::{Calibration, CalibrationMeta, Checkpoint, IndicatorSnapshot, StoredTruth};
-pub use outbox::{NewOutbox, OutboxRow, OutboxStats};
+pub use outbox::{Delivery, NewOutbox, OutboxRow, OutboxStats};
 pub use vehicles::{
     BatchCounts, Cursor, DayCount, IngestBatch, InsertCounts, Page, StoredVehicle, VehicleQuery,
 };

@@ -32,6 +32,19 @@ pub struct OutboxRow {
     pub last_status: Option<i64>,
 }
 
+/// The delivery status of one webhook notification: the outbox row without its body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, FromRow)]
+pub struct Delivery {
+    pub id: i64,
+    pub receiver: String,
+    pub created_ns: i64,
+    pub attempts: i64,
+    pub next_attempt_ns: i64,
+    pub delivered_ns: Option<i64>,
+    pub last_error: Option<String>,
+    pub last_status: Option<i64>,
+}
+
 /// Queue statistics of one receiver.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, FromRow)]
 pub struct OutboxStats {
@@ -100,6 +113,17 @@ impl Store {
             "SELECT {OUTBOX_COLUMNS} FROM webhook_outbox WHERE receiver = ? ORDER BY id"
         )))
         .bind(receiver)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The webhook notifications of alarm `id`, one per receiver and transition, oldest first.
+    pub async fn deliveries_for_alarm(&self, id: i64) -> Result<Vec<Delivery>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT id, receiver, created_ns, attempts, next_attempt_ns, delivered_ns, \
+             last_error, last_status FROM webhook_outbox WHERE alarm_id = ? ORDER BY id",
+        )
+        .bind(id)
         .fetch_all(&self.pool)
         .await?)
     }

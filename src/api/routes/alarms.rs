@@ -10,7 +10,7 @@ use crate::api::error::ApiError;
 use crate::api::extract::{ApiBody, ApiPath, ApiQuery, Authorized};
 use crate::api::routes::vehicles::check_limit;
 use crate::api::state::{AppState, Command};
-use crate::store::{AlarmEventRow, AlarmFilter, AlarmRow};
+use crate::store::{AlarmEventRow, AlarmFilter, AlarmRow, Delivery};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -37,19 +37,6 @@ pub async fn list(
     Ok(Json(AlarmList { items }))
 }
 
-/// The delivery status of one webhook notification (the outbox row without its body).
-#[derive(Debug, Serialize, sqlx::FromRow)]
-pub struct Delivery {
-    pub id: i64,
-    pub receiver: String,
-    pub created_ns: i64,
-    pub attempts: i64,
-    pub next_attempt_ns: i64,
-    pub delivered_ns: Option<i64>,
-    pub last_error: Option<String>,
-    pub last_status: Option<i64>,
-}
-
 #[derive(Debug, Serialize)]
 pub struct AlarmDetail {
     pub alarm: AlarmRow,
@@ -70,15 +57,7 @@ pub async fn one(
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no alarm with id {id}")))?;
     let events = st.store.alarm_events(id).await?;
-    // The store has no per-alarm outbox query yet; this read-only one uses its pool.
-    let deliveries: Vec<Delivery> = sqlx::query_as(
-        "SELECT id, receiver, created_ns, attempts, next_attempt_ns, delivered_ns, last_error, \
-         last_status FROM webhook_outbox WHERE alarm_id = ? ORDER BY id",
-    )
-    .bind(id)
-    .fetch_all(st.store.pool())
-    .await
-    .map_err(crate::store::StoreError::from)?;
+    let deliveries = st.store.deliveries_for_alarm(id).await?;
     let receivers = st
         .dispatcher
         .as_ref()
