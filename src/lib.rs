@@ -17,6 +17,8 @@ pub mod ingest;
 pub mod model;
 pub mod monitor;
 pub mod signal;
+// Experiments end to end: the paper's figures, detection delay and false alarms.
+pub mod study;
 pub mod vbi;
 pub mod wim;
 // The durable shell rooms: SQLite repository and webhook dispatcher.

@@ -10,6 +10,7 @@ pub mod evaluate;
 pub mod replay;
 pub mod run;
 pub mod simulate;
+pub mod study;
 
 /// Exit code for a configuration error (bad site file, bad flags).
 pub const EXIT_CONFIG: u8 = 2;
@@ -42,6 +43,9 @@ pub enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Time–frequency (CWT) and EMD analysis of one recorded event: JSON and SVG plots.
     Analyze(analyze::AnalyzeArgs),
+    /// Run an experiment end to end (simulator → B-WIM → indicators → alarms) and write its
+    /// report: Markdown, SVG figures and JSON. `bridgewatch study list` names them.
+    Study(study::StudyArgs),
 }
 
 /// Parse the command line and run it.
@@ -55,6 +59,7 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay::run(args),
         Command::Evaluate(args) => evaluate::run(args).map(|()| None),
         Command::Analyze(args) => analyze::run(args).map(|()| None),
+        Command::Study(args) => study::run(args).map(|()| None),
     };
     match result {
         Ok(None) => ExitCode::SUCCESS,

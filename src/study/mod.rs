@@ -1,0 +1,113 @@
+//! `bridgewatch study <name>`: experiments run end to end in-process — simulator → B-WIM →
+//! indicators → alarms, no files in between — that reproduce seed-000's figures and measure what
+//! an operator needs (detection delay, false alarms).
+//!
+//! Each study is a synchronous, deterministic function of the site and [`StudyOptions`] that
+//! returns a [`report::Report`] (Markdown sections, figures, every number); the CLI writes it to
+//! disk and tests assert on its numbers. Studies may use both cores (scoped threads); results do
+//! not depend on the number of threads.
+
+pub mod report;
+
+use crate::config::Site;
+
+pub use report::{Figure, Report, Series, SeriesStyle};
+
+/// What can stop a study.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("unknown study `{0}` (known: {known})", known = names().join(", "))]
+    Unknown(String),
+    #[error("study setup: {0}")]
+    Setup(String),
+    #[error("simulator: {0}")]
+    Vbi(#[from] crate::vbi::VbiError),
+    #[error("weighing: {0}")]
+    Wim(#[from] crate::wim::WimError),
+    #[error("monitor: {0}")]
+    Monitor(#[from] crate::monitor::MonitorError),
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Knobs every study understands; each study documents how it uses them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StudyOptions {
+    /// Base seed; a study derives its independent traffic seeds from it.
+    pub seed: u64,
+    /// Scale of the sample sizes, 1.0 = the paper's / the sizes. Tests run small scales.
+    pub scale: f64,
+    /// Worker threads (≥ 1); 0 = all available cores.
+    pub threads: usize,
+}
+
+impl Default for StudyOptions {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            scale: 1.0,
+            threads: 0,
+        }
+    }
+}
+
+impl StudyOptions {
+    /// The thread count to use.
+    pub fn workers(&self) -> usize {
+        if self.threads > 0 {
+            self.threads
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
+    }
+
+    /// `n` scaled, at least `min`.
+    pub fn scaled(&self, n: usize, min: usize) -> usize {
+        ((n as f64 * self.scale).round() as usize).max(min)
+    }
+}
+
+/// Progress of a running study: work units done out of a total, from any thread.
+pub trait Progress: Sync {
+    /// Announce (or re-announce) the total number of units and what they are.
+    fn start(&self, total: u64, unit: &str);
+    /// `n` more units done.
+    fn advance(&self, n: u64);
+}
+
+/// A [`Progress`] that shows nothing.
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn start(&self, _total: u64, _unit: &str) {}
+    fn advance(&self, _n: u64) {}
+}
+
+type StudyFn = fn(&Site, &StudyOptions, &dyn Progress) -> Result<Report, StudyError>;
+
+/// Every study: name, one-line description, function.
+const STUDIES: &[(&str, &str, StudyFn)] = &[];
+
+/// The names of the known studies.
+pub fn names() -> Vec<&'static str> {
+    STUDIES.iter().map(|s| s.0).collect()
+}
+
+/// (name, description) of every study.
+pub fn catalogue() -> Vec<(&'static str, &'static str)> {
+    STUDIES.iter().map(|s| (s.0, s.1)).collect()
+}
+
+/// Run the study `name`.
+pub fn run(
+    name: &str,
+    site: &Site,
+    opts: &StudyOptions,
+    progress: &dyn Progress,
+) -> Result<Report, StudyError> {
+    let (_, _, f) = STUDIES
+        .iter()
+        .find(|s| s.0 == name)
+        .ok_or_else(|| StudyError::Unknown(name.to_string()))?;
+    f(site, opts, progress)
+}
