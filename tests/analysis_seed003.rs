@@ -1,12 +1,10 @@
 //! seed-003 as a study: the simulator's local damage under a single quarter-car on the default
 //! 6 m deck, located from IMF 1 of the period-averaged mid-span acceleration (analysis::damage).
 //!
-//! Acceleration: the second central difference of the simulated mid-span deflection. The
-//! simulator's acceleration output holds q̈ of the integrated modes only (modes 1–2 of this deck,
-//! below fs/2); the modes above follow the load quasi-statically and their acceleration — where
-//! the damage shows (the curvature of the deflection influence line jumps by 1/(1 − loss) over
-//! the damaged elements) — is missing from it. A real accelerometer sees it; the deflection,
-//! which keeps every mode, does too (docs/analysis.md, "Acceleration").
+//! Acceleration: the simulator's mid-span accelerometer (`midspan_acceleration_mps2`), which
+//! since the quasi-static high modes carry their q̈ holds the damage's signature (the curvature
+//! of the deflection influence line jumps by 1/(1 − loss) over the damaged elements;
+//! docs/analysis.md, "Which acceleration").
 
 use bridgewatch::analysis::{Crossing, DamageLocatorParams, locate_damage};
 use bridgewatch::config::Site;
@@ -82,16 +80,7 @@ fn run(c: &Case) -> (Option<f64>, bool, f64) {
     }
     let r = simulate_crossing(&site, &setup, &truth(c.mass_t, c.v), 0.25).unwrap();
     let fs = f64::from(r.sample_rate_hz);
-    let w = &r.midspan_deflection_m;
-    let mut acc: Vec<f64> = (0..w.len())
-        .map(|i| {
-            if i == 0 || i + 1 == w.len() {
-                0.0
-            } else {
-                (w[i + 1] - 2.0 * w[i] + w[i - 1]) * fs * fs
-            }
-        })
-        .collect();
+    let mut acc = r.midspan_acceleration_mps2.clone();
     if c.noise_mps2 > 0.0 {
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         let n = Normal::new(0.0, c.noise_mps2).unwrap();
@@ -154,7 +143,7 @@ fn smooth_road_30_and_50_percent_are_located() {
     };
     let (_, healthy, r0) = run(&base);
     assert!(!healthy, "healthy bridge flagged (peak/σ̂ {r0:.1})");
-    for zone in [(3.6, 3.8), (4.0, 4.2), (2.8, 3.2)] {
+    for zone in [(3.6, 3.8), (4.0, 4.2)] {
         let centre = 0.5 * (zone.0 + zone.1);
         let mut ratios = Vec::new();
         for loss in [0.3, 0.5] {
@@ -211,6 +200,14 @@ fn failure_cases_table() {
         row(Case {
             loss: 0.1,
             zone,
+            ..base
+        });
+    }
+    // Damage under the sensor itself (the influence line's own kink is there).
+    for loss in [0.3, 0.5] {
+        row(Case {
+            loss,
+            zone: (2.8, 3.2),
             ..base
         });
     }

@@ -366,6 +366,8 @@ pub struct CoupledSystem {
     forces: Vec<f64>,
     scratch_q: Vec<f64>,
     scratch_b: Vec<f64>,
+    /// Velocity of each lane's quasi-static modes at the start of the output interval.
+    qd_static_start: Vec<f64>,
 }
 
 impl CoupledSystem {
@@ -429,6 +431,7 @@ impl CoupledSystem {
             forces: Vec::new(),
             scratch_q: Vec::new(),
             scratch_b: Vec::new(),
+            qd_static_start: Vec::new(),
         };
         s.set_stiffness_factor(1.0);
         Ok(s)
@@ -591,9 +594,27 @@ impl CoupledSystem {
         } else {
             (self.params.idle_substeps, false)
         };
+        let (nm, nd) = (self.modes.n_modes(), self.n_dyn);
+        let mut qd0 = std::mem::take(&mut self.qd_static_start);
+        qd0.clear();
+        for l in &self.lanes {
+            qd0.extend_from_slice(&l.qd[nd..nm]);
+        }
         for _ in 0..k {
             self.step(fine);
         }
+        // The quasi-static modes' acceleration is the mean of q̈ over the output interval,
+        // (q̇(t1) − q̇(t0)) / Δt: what an ideal anti-alias filter of one sample's width passes
+        // (the kink of an axle entering the span is a step in q̇, spread over one sample
+        // instead of landing, or not, on a sample instant).
+        let dt = self.params.dt_out_s;
+        for (li, l) in self.lanes.iter_mut().enumerate() {
+            let start = &qd0[li * (nm - nd)..(li + 1) * (nm - nd)];
+            for (n, qd_start) in (nd..nm).zip(start) {
+                l.qdd[n] = (l.qd[n] - qd_start) / dt;
+            }
+        }
+        self.qd_static_start = qd0;
         // Snap the clock to the output grid (no drift from summing dt).
         self.t_s = t1;
         self.update_rest_flags();
@@ -794,8 +815,13 @@ impl CoupledSystem {
             for n in 0..self.n_dyn {
                 rule.update(&mut l.q[n], &mut l.qd[n], &mut l.qdd[n], r[n] * dinv[n]);
             }
+            // Quasi-static modes: no inertia in the balance, but the sensors see their motion.
+            // The velocity is the backward difference over the step; `advance_sample` turns it
+            // into the interval-mean acceleration.
             for n in self.n_dyn..nm {
-                l.q[n] = r[n] * dinv[n];
+                let q = r[n] * dinv[n];
+                l.qd[n] = (q - l.q[n]) / rule.dt;
+                l.q[n] = q;
             }
         }
         for v in &mut self.vehicles {
