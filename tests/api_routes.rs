@@ -250,6 +250,9 @@ const ROUTES: &[(&str, &str)] = &[
     ("post", "/api/v1/calibrations/{id}/activate"),
     ("get", "/metrics"),
     ("get", "/openapi.json"),
+    ("get", "/api/v1/vehicles/histogram"),
+    ("get", "/api/v1/vehicles/frequencies"),
+    ("get", "/api/v1/indicators/series"),
 ];
 
 #[tokio::test]

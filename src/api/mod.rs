@@ -10,6 +10,7 @@
 //! mistakes get a 4xx. Binding to loopback is the daemon's choice; this module takes a listener.
 //! See `docs/api.md`.
 
+pub mod dashboard;
 pub mod error;
 pub mod extract;
 pub mod metrics;
@@ -31,12 +32,12 @@ pub use error::ApiError;
 pub use metrics::Metrics;
 pub use state::{ApiConfig, AppState, Command, IngestStatus, Live};
 
-use routes::{alarms, calibration, indicators, system, vehicles};
+use routes::{alarms, calibration, charts, indicators, system, vehicles};
 
 /// Prefix of the JSON API.
 pub const PREFIX: &str = "/api/v1";
 
-/// The whole API: `/api/v1/...`, `/metrics` and `/openapi.json`, with the body limit, a body
+/// The whole API: `/api/v1/...`, `/metrics`, `/openapi.json` and the dashboard (`/`), with the body limit, a body
 /// timeout of half the request timeout (→ 408), the request timeout (→ 503) and JSON error
 /// bodies for every failure.
 pub fn router(state: AppState) -> Router {
@@ -47,11 +48,14 @@ pub fn router(state: AppState) -> Router {
         .route("/status", get(system::status))
         .route("/vehicles", get(vehicles::list))
         .route("/vehicles/counts", get(vehicles::counts))
+        .route("/vehicles/histogram", get(charts::histogram))
+        .route("/vehicles/frequencies", get(charts::frequencies))
         .route("/vehicles/{id}", get(vehicles::one))
         .route("/vehicles/{id}/analysis", get(vehicles::analysis))
         .route("/rejected", get(vehicles::rejected))
         .route("/indicators", get(indicators::snapshot))
         .route("/indicators/history", get(indicators::history))
+        .route("/indicators/series", get(charts::series))
         .route("/bins", get(indicators::bins))
         .route("/baselines", get(indicators::baselines))
         .route("/alarms", get(alarms::list))
@@ -70,6 +74,8 @@ pub fn router(state: AppState) -> Router {
         .nest(PREFIX, api)
         .route("/metrics", get(system::metrics))
         .route("/openapi.json", get(system::openapi))
+        // The operator dashboard (static, compiled in) at `/` and `/dashboard/...`.
+        .merge(dashboard::routes())
         .fallback(fallback)
         .with_state(state)
         // tower-http enforces the limit (413 before the body is read when Content-Length says

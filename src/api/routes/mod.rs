@@ -2,6 +2,7 @@
 
 pub mod alarms;
 pub mod calibration;
+pub mod charts;
 pub mod indicators;
 pub mod system;
 pub mod vehicles;
