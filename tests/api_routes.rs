@@ -1311,3 +1311,212 @@ async fn a_stalled_request_body_gets_a_json_408() {
     );
     assert!(f.store.list_calibrations().await.unwrap().is_empty());
 }
+
+#[tokio::test]
+async fn gvw_histogram_counts_every_vehicle_in_its_bar() {
+    let f = fx().await;
+    // Vehicle i has 2 + i mod 4 axles of (40 + a + i mod 7) kN (a = 0..axles), so its GVW is
+    // n·40 + n(n−1)/2 + n·(i mod 7) kN: 81…93, 123…141, 166…190, 210…240 kN. Expected bar of a
+    // 20 kN histogram from 0: floor(gvw / 20).
+    let gvw_kn = |i: usize| {
+        let n = (2 + i % 4) as f64;
+        n * 40.0 + n * (n - 1.0) / 2.0 + n * (i % 7) as f64
+    };
+    let h = get(&f.app, "/api/v1/vehicles/histogram?width_kn=20")
+        .await
+        .json();
+    let mut want = vec![0u64; 13]; // heaviest 240 kN → edges 0..=260
+    for i in 0..N_VEHICLES {
+        want[(gvw_kn(i) / 20.0).floor() as usize] += 1;
+    }
+    let counts: Vec<u64> = serde_json::from_value(h["counts"].clone()).unwrap();
+    assert_eq!(counts, want, "{h}");
+    assert_eq!(h["edges_kn"].as_array().unwrap().len(), 14);
+    assert_eq!(h["edges_kn"][13], 260.0);
+    assert_eq!(h["vehicles"], N_VEHICLES);
+    assert_eq!(h["truncated"], false);
+    // Filters: lane 1 (even i), and the acceleration GVW (0.9 × strain, absent for i mod 4 = 0).
+    let h = get(&f.app, "/api/v1/vehicles/histogram?width_kn=50&lane=1")
+        .await
+        .json();
+    // Even i have 2 or 4 axles: the heaviest is 4 · 40 + 6 + 4 · 6 = 190 kN → edges 0..=200.
+    let mut want = vec![0u64; 4];
+    for i in (0..N_VEHICLES).step_by(2) {
+        want[(gvw_kn(i) / 50.0).floor() as usize] += 1;
+    }
+    assert_eq!(
+        serde_json::from_value::<Vec<u64>>(h["counts"].clone()).unwrap(),
+        want
+    );
+    let h = get(&f.app, "/api/v1/vehicles/histogram?weight=acceleration")
+        .await
+        .json();
+    // i = 0, 4, …, 236 have no acceleration result: 60 of 237.
+    assert_eq!(h["vehicles"], N_VEHICLES - 60);
+    let bad = get(&f.app, "/api/v1/vehicles/histogram?width_kn=0").await;
+    assert_eq!(bad.error(StatusCode::BAD_REQUEST), "bad_parameter");
+    let bad = get(&f.app, "/api/v1/vehicles/histogram?weight=tonnes").await;
+    assert_eq!(bad.status, StatusCode::BAD_REQUEST);
+}
+
+#[tokio::test]
+async fn frequencies_against_temperature_with_their_line_fit() {
+    let f = fx().await;
+    // The fixture's vehicles have no free-vibration frequency: nothing to plot.
+    let r = get(&f.app, "/api/v1/vehicles/frequencies").await.json();
+    assert_eq!(r["frequency_hz"], json!([]));
+    assert!(r["fit"].is_null());
+    // Five later vehicles on an exact line f = 20 Hz − 0.035 Hz/°C · T: the least-squares fit
+    // must return that line with R² = 1 (to rounding).
+    let later = DEC1_NS + 100_000 * S;
+    let temps = [0.0, 5.0, 10.0, 15.0, 25.0];
+    let rows: Vec<_> = temps
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| {
+            let mut r = record(k);
+            r.time_ns = later + k as i64 * S;
+            r.temperature_c = Some(t);
+            r.free_vibration_hz = Some(20.0 - 0.035 * t);
+            (r, None)
+        })
+        .collect();
+    f.store.insert_vehicles(&rows).await.unwrap();
+    let r = get(&f.app, "/api/v1/vehicles/frequencies").await.json();
+    assert_eq!(r["temperature_c"], json!(temps), "oldest first");
+    let fit = &r["fit"];
+    assert!(
+        (fit["slope"].as_f64().unwrap() + 0.035).abs() < 1e-12,
+        "{fit}"
+    );
+    assert!(
+        (fit["intercept"].as_f64().unwrap() - 20.0).abs() < 1e-12,
+        "{fit}"
+    );
+    assert!(
+        (fit["r_squared"].as_f64().unwrap() - 1.0).abs() < 1e-12,
+        "{fit}"
+    );
+    assert_eq!(fit["n"], 5);
+    // `limit` counts the newest vehicles read: the two newest.
+    let r = get(&f.app, "/api/v1/vehicles/frequencies?limit=2")
+        .await
+        .json();
+    assert_eq!(r["temperature_c"], json!([15.0, 25.0]));
+    // The monitor's first-frequency bins are passed through when it tracks that statistic.
+    let mut s = snapshot(later);
+    s.statistics[0].statistic = Statistic::FirstFrequency;
+    s.statistics[0].unit = "Hz".into();
+    f.live.set_snapshot(Some(s));
+    let r = get(&f.app, "/api/v1/vehicles/frequencies").await.json();
+    assert_eq!(r["bins"].as_array().unwrap().len(), 2, "{r}");
+    assert_eq!(r["bins"][0]["current_temperature_c"], (6.5 + 22.0) / 2.0);
+    assert_eq!(r["bins"][0]["current_mean_hz"], 101_000.0);
+}
+
+#[tokio::test]
+async fn indicator_series_are_the_snapshots_columns() {
+    let f = fx().await;
+    let r = get(&f.app, "/api/v1/indicators/series").await.json();
+    assert_eq!(r["snapshots"], 0);
+    assert_eq!(r["bins"], json!([]));
+    for k in 0..3i64 {
+        let mut s = snapshot(DEC1_NS + (10 + k) * S);
+        // The current window of bin 0 grows 9, 10, 11 kN std; its mean 101, 102, 103 kN.
+        s.statistics[0].bins[0].current = summary(
+            50,
+            101_000.0 + 1_000.0 * k as f64,
+            9_000.0 + 1_000.0 * k as f64,
+        );
+        if k == 0 {
+            // Bin 1 has no current window yet in the first snapshot.
+            s.statistics[0].bins[1].current = summary(1, 5.0, 0.0);
+        }
+        f.store
+            .insert_snapshot(DEC1_NS + (10 + k) * S, &serde_json::to_value(&s).unwrap())
+            .await
+            .unwrap();
+    }
+    let r = get(
+        &f.app,
+        "/api/v1/indicators/series?statistic=acceleration_steer_axle",
+    )
+    .await
+    .json();
+    assert_eq!(r["snapshots"], 3);
+    assert_eq!(r["unit"], "N");
+    let b0 = &r["bins"][0];
+    assert_eq!(
+        b0["time_ns"],
+        json!([DEC1_NS + 10 * S, DEC1_NS + 11 * S, DEC1_NS + 12 * S])
+    );
+    assert_eq!(b0["current_mean"], json!([101_000.0, 102_000.0, 103_000.0]));
+    assert_eq!(b0["current_std"], json!([9_000.0, 10_000.0, 11_000.0]));
+    assert_eq!(b0["baseline_std"], json!([6_000.0, 6_000.0, 6_000.0]));
+    assert_eq!(b0["baseline_frozen"], json!([true, true, true]));
+    let b1 = &r["bins"][1];
+    assert_eq!(b1["current_mean"], json!([null, 101_000.0, 101_000.0]));
+    assert_eq!(b1["current_n"], json!([1, 50, 50]));
+    assert_eq!(b1["baseline_frozen"], json!([false, false, false]));
+    // A statistic the snapshots do not have: no series; a range before them: none either.
+    let r = get(&f.app, "/api/v1/indicators/series?statistic=strain_gvw")
+        .await
+        .json();
+    assert_eq!(r["snapshots"], 0);
+    let r = get(
+        &f.app,
+        &format!("/api/v1/indicators/series?to={}", DEC1_NS + 11 * S),
+    )
+    .await
+    .json();
+    assert_eq!(r["snapshots"], 1);
+    let bad = get(&f.app, "/api/v1/indicators/series?statistic=nope").await;
+    assert_eq!(bad.status, StatusCode::BAD_REQUEST);
+}
+
+#[tokio::test]
+async fn dashboard_is_served_compiled_in_with_etags() {
+    let f = fx().await;
+    let page = get(&f.app, "/").await;
+    assert_eq!(page.status, StatusCode::OK);
+    assert!(
+        page.content_type.starts_with("text/html"),
+        "{}",
+        page.content_type
+    );
+    assert!(page.text.contains("/dashboard/app.js"));
+    let etag = page.headers[header::ETAG].to_str().unwrap().to_string();
+    assert_eq!(page.headers[header::CACHE_CONTROL], "no-cache");
+    // Revalidation: the same ETag → 304 with no body.
+    let again = send(
+        &f.app,
+        Request::get("/")
+            .header(header::IF_NONE_MATCH, &etag)
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(again.status, StatusCode::NOT_MODIFIED);
+    assert!(again.text.is_empty());
+    for (path, ty) in [
+        ("/dashboard/app.js", "text/javascript"),
+        ("/dashboard/app.css", "text/css"),
+        ("/dashboard/vendor/uPlot.iife.min.js", "text/javascript"),
+        ("/dashboard/vendor/uPlot.min.css", "text/css"),
+        ("/dashboard/favicon.svg", "image/svg+xml"),
+    ] {
+        let r = get(&f.app, path).await;
+        assert_eq!(r.status, StatusCode::OK, "{path}");
+        assert!(r.content_type.starts_with(ty), "{path}: {}", r.content_type);
+        assert!(r.headers.contains_key(header::ETAG), "{path}");
+    }
+    // uPlot as vendored: its version banner.
+    assert!(
+        get(&f.app, "/dashboard/vendor/uPlot.iife.min.js")
+            .await
+            .text
+            .contains("1.6.32")
+    );
+    let missing = get(&f.app, "/dashboard/nope.js").await;
+    assert_eq!(missing.error(StatusCode::NOT_FOUND), "not_found");
+}

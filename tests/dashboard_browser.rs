@@ -31,6 +31,8 @@
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use base64::Engine as _;
@@ -110,12 +112,42 @@ struct Daemon {
     rt: tokio::runtime::Runtime,
 }
 
+/// A webhook receiver on a thread that answers 200 to every POST and counts them (after
+/// tests/daemon_e2e.rs).
+fn receiver() -> (u16, Arc<AtomicUsize>) {
+    let hits = Arc::new(AtomicUsize::new(0));
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let h = hits.clone();
+    std::thread::spawn(move || {
+        runtime().block_on(async move {
+            listener.set_nonblocking(true).unwrap();
+            let listener = tokio::net::TcpListener::from_std(listener).unwrap();
+            let app = axum::Router::new().route(
+                "/hook",
+                axum::routing::post(move || {
+                    let h = h.clone();
+                    async move {
+                        h.fetch_add(1, Ordering::SeqCst);
+                        "ok"
+                    }
+                }),
+            );
+            axum::serve(listener, app).await.unwrap();
+        });
+    });
+    (port, hits)
+}
+
 impl Daemon {
-    fn start(dir: &Path) -> Daemon {
+    fn start(dir: &Path, hook: u16) -> Daemon {
         let mut text =
             std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))
                 .unwrap();
         text.push_str(EXTRA);
+        text.push_str(&format!(
+            "\n[[alert.receivers]]\nname = \"ops\"\nurl = \"http://127.0.0.1:{hook}/hook\"\nbackoff_initial_ms = 50\n"
+        ));
         let config = dir.join("site.toml");
         std::fs::write(&config, text).unwrap();
         let port = free_port();
@@ -436,7 +468,8 @@ fn dashboard_pages_load_draw_data_and_acknowledge_an_alarm() {
     std::fs::create_dir_all(&shots).unwrap();
 
     let dir = tempfile::tempdir().unwrap();
-    let d = Daemon::start(dir.path());
+    let (hook, hits) = receiver();
+    let d = Daemon::start(dir.path(), hook);
     // Data for every chart: a firing alarm (the warm bin), a regression over the three bins'
     // current windows, and at least two stored snapshots for the history charts.
     d.wait_for("a firing alarm", Duration::from_secs(90), |d| {
@@ -646,11 +679,28 @@ fn dashboard_pages_load_draw_data_and_acknowledge_an_alarm() {
         .unwrap()
         .parse::<i64>()
         .unwrap();
-    // Webhook status column: no receiver configured, so "none".
-    let hooks = b.js(&format!(
-        "return document.querySelector('#alarms-open tr[data-id=\"{alarm_id}\"] td:nth-child(9)').textContent;"
-    ));
-    assert_eq!(hooks, "none");
+    // Webhook status column: the firing notification was delivered to the receiver.
+    let hooks = b.wait_js(
+        "the webhook delivery status",
+        limit,
+        &format!(
+            "const c = document.querySelector('#alarms-open tr[data-id=\"{alarm_id}\"] td:nth-child(9)'); \
+             return c && /^(\\d+)\\/\\1 delivered/.test(c.textContent) ? c.textContent : null;"
+        ),
+    );
+    let detail = d.get(&format!("/api/v1/alarms/{alarm_id}")).unwrap();
+    let delivered = detail["deliveries"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|x| !x["delivered_ns"].is_null())
+        .count();
+    assert!(delivered >= 1, "{detail}");
+    assert!(
+        hooks.as_str().unwrap().contains("delivered"),
+        "{hooks} vs {detail}"
+    );
+    assert!(hits.load(Ordering::SeqCst) >= 1);
     b.type_into("#ack-token", "wrong-token");
     b.type_into("#ack-by", "browser operator");
     b.click("#ack-form button[type=submit]");
