@@ -142,6 +142,8 @@ function plot(box, opts, data, extra = {}) {
     cursor: { drag: { x: true, y: false } },
     hooks: opts.hooks || {},
     bands: opts.bands,
+    // Room on the right for the last x tick label.
+    padding: [10, 28, 0, 0],
   }, data, box);
   u.__sig = sig;
   charts.set(key, u);
@@ -156,6 +158,8 @@ window.addEventListener("resize", () => {
 });
 
 const line = (label, color, extra = {}) => ({ label, stroke: color, width: 1.6, ...extra });
+/** A derived line (fit, band edge): never with point markers. */
+const thin = (label, color, extra = {}) => line(label, color, { points: { show: false }, ...extra });
 const dots = (label, color, size = 5) => ({
   label, stroke: color, fill: color, paths: () => null, points: { show: true, size, stroke: color, fill: color },
 });
@@ -378,13 +382,13 @@ async function vehicleDetail(id) {
   const ue = (a) => a.map((x) => x * 1e6);
   const xAxis = { label: "time from event start, s" };
   plot($("ch-strain"), {
-    title: "", series: [{ label: "t, s", value: (u, x) => fmt(x, 3) }, line("measured, µε", COLORS[0]), line("Moses fit, µε", COLORS[1], { dash: [6, 3] })],
+    title: "", series: [{ label: "t, s", value: (u, x) => fmt(x, 3) }, line("measured, µε", COLORS[0]), thin("Moses fit, µε", COLORS[1], { dash: [6, 3] })],
     scales: { x: { time: false } }, axes: [xAxis, { label: "strain, µε", size: 60 }], hooks: markersHook(axles),
   }, [t, ue(sig.weighing_sum), ue(sig.weighing_fit)], { "data-axles": axles.length });
   const ta = sig.acceleration.map((_, i) => i / fs);
   const fit = sig.acceleration_fit.length === sig.acceleration.length ? sig.acceleration_fit : sig.acceleration.map(() => null);
   plot($("ch-acc"), {
-    title: "", series: [{ label: "t, s", value: (u, x) => fmt(x, 3) }, line("derived, m/s²", COLORS[2]), line("Moses fit, m/s²", COLORS[1], { dash: [6, 3] })],
+    title: "", series: [{ label: "t, s", value: (u, x) => fmt(x, 3) }, line("derived, m/s²", COLORS[2]), thin("Moses fit, m/s²", COLORS[1], { dash: [6, 3] })],
     scales: { x: { time: false } }, axes: [xAxis, { label: "acceleration, m/s²", size: 60 }], hooks: markersHook(axles),
   }, [ta, sig.acceleration, fit], { "data-axles": axles.length });
   const tf = sig.fad[0].map((_, i) => i / fs);
@@ -444,7 +448,7 @@ async function indicators() {
     plot($(`ch-bin-${b.bin}-mean`), {
       title: `rolling mean, ${sc.u}`, height: 200,
       series: [{ label: "UTC", value: (u, v) => (v === null ? "–" : fmtTime(v * NS)) }, line(`current mean, ${sc.u}`, COLORS[0]), line("baseline mean", COLORS[2], { dash: [5, 4] }),
-        line("baseline − 1 std", "#3fb95066"), line("baseline + 1 std", "#3fb95066")],
+        thin("baseline − 1 std", "#3fb95066"), thin("baseline + 1 std", "#3fb95066")],
       bands: [{ series: [4, 3], fill: "#3fb9501f" }],
       axes: [TIME_AXIS, { label: `mean, ${sc.u}`, size: 64 }],
     }, [t, s(b.current_mean), s(b.baseline_mean), lo, hi]);
@@ -473,7 +477,7 @@ async function indicators() {
     plot($("ch-stdtemp"), {
       title: "", height: 280, scales: { x: { time: false } },
       series: [{ label: "T, °C", value: (u, v) => fmt(v, 2) }, dots(`current std, ${sc.u}`, COLORS[1], 8), dots(`baseline std, ${sc.u}`, COLORS[2], 8),
-        line("current regression", COLORS[1], { spanGaps: true }), line("baseline regression", COLORS[2], { dash: [5, 4], spanGaps: true })],
+        thin("current regression", COLORS[1], { spanGaps: true }), thin("baseline regression", COLORS[2], { dash: [5, 4], spanGaps: true })],
       axes: [{ label: "bin mean deck temperature, °C" }, { label: `std, ${sc.u}`, size: 64 }],
       empty: "no bin has two vehicles yet",
     }, [x, pts.map((p) => p[1]), pts.map((p) => p[2]), lineAt(reg), lineAt(bre)]);
@@ -511,13 +515,13 @@ async function indicators() {
   all.sort((a, b) => a[0] - b[0]);
   plot($("ch-freq"), {
     title: "", height: 280, scales: { x: { time: false } },
-    series: [{ label: "T, °C", value: (u, v) => fmt(v, 2) }, dots("per vehicle, Hz", "#5fb3ff99", 4), line("line fit", COLORS[1], { spanGaps: true }),
+    series: [{ label: "T, °C", value: (u, v) => fmt(v, 2) }, dots("per vehicle, Hz", "#5fb3ff99", 4), thin("line fit", COLORS[1], { spanGaps: true }),
       dots("bin mean (current), Hz", COLORS[4], 10), dots("bin mean (baseline), Hz", COLORS[2], 10)],
     axes: [{ label: "deck temperature, °C" }, { label: "first natural frequency, Hz", size: 64 }],
     empty: "no vehicle with a free-vibration frequency yet",
   }, [all.map((r) => r[0]), all.map((r) => r[1]), all.map((r) => r[2]), all.map((r) => r[3]), all.map((r) => r[4])]);
   $("ind-freq").textContent = freq.fit
-    ? `${freq.temperature_c.length} vehicles · fit ${fmt(freq.fit.intercept, 3)} Hz + ${fmt(freq.fit.slope * 1000, 2)} mHz/°C · T, R² = ${fmt(freq.fit.r_squared, 3)}`
+    ? `${freq.temperature_c.length} vehicles · least squares: f₁ = ${fmt(freq.fit.intercept, 3)} Hz + ${fmt(freq.fit.slope * 1000, 2)} mHz/°C × T, R² = ${fmt(freq.fit.r_squared, 3)}`
     : `${freq.temperature_c.length} vehicles with a frequency and a temperature`;
 }
 
@@ -560,7 +564,10 @@ async function acknowledge(id, button) {
   } catch (e) {
     const what = e instanceof HttpError && e.status === 401 ? "the token was refused" : "acknowledging failed";
     showAck("error", `Alarm ${id}: ${what} (${e.message}).`);
-    if (e instanceof HttpError && e.status === 401) sessionStorage.removeItem(TOKEN_KEY);
+    if (e instanceof HttpError && e.status === 401) {
+      sessionStorage.removeItem(TOKEN_KEY);
+      $("ack-token").placeholder = "kept for this tab only";
+    }
   } finally {
     button.disabled = false;
   }
