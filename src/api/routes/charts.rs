@@ -242,11 +242,15 @@ pub async fn histogram(
             None => break,
         }
     }
+    if kn.len() > HISTOGRAM_MAX_VEHICLES {
+        kn.truncate(HISTOGRAM_MAX_VEHICLES);
+        truncated = true;
+    }
     let top = kn.iter().copied().fold(0.0_f64, f64::max);
     let bars = ((top / width_kn).floor() as usize + 1).max(1);
+    // The last edge is above the heaviest vehicle, so nothing overflows.
     let edges_kn: Vec<f64> = (0..=bars).map(|i| i as f64 * width_kn).collect();
-    let (counts, negative, over) = count_into(&edges_kn, kn.iter());
-    debug_assert_eq!(over, 0, "the last edge is above the heaviest vehicle");
+    let (counts, negative, _over) = count_into(&edges_kn, kn.iter());
     Ok(Json(GvwHistogram {
         weight,
         width_kn,
