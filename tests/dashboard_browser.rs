@@ -665,6 +665,18 @@ fn dashboard_pages_load_draw_data_and_acknowledge_an_alarm() {
     assert!(hist_points >= 10, "{hist_points} histogram bars");
     b.assert_clean("indicators");
     b.screenshot(&shots.join("indicators.png"), 1366);
+    // The frequency statistic: the same charts in Hz.
+    b.click("#ind-stat option[value='first_frequency']");
+    b.wait_js(
+        "first_frequency history",
+        limit,
+        "const u = window.__bwCharts.get('ch-bin-0-mean'); \
+         return u && u.series[1].label.endsWith('Hz') \
+           && Number(document.getElementById('ch-bin-0-mean').dataset.points || 0) > 0 \
+           && document.getElementById('ind-reg').textContent.includes('Hz/°C');",
+    );
+    b.assert_clean("indicators (first_frequency)");
+    b.screenshot(&shots.join("indicators-frequency.png"), 1366);
 
     // Alarms: acknowledge the firing alarm through the page, first with a wrong token.
     page("alarms");
