@@ -28,6 +28,7 @@
 //! WebDriver is spoken directly over HTTP with `reqwest` (a dozen W3C endpoints and
 //! chromedriver's log endpoint), which keeps the test free of a browser-automation crate.
 
+use std::io::Write as _;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -200,11 +201,11 @@ impl Daemon {
     }
 }
 
-/// Where Chromium and chromedriver are, if installed.
+/// Where Chromium and chromedriver are, if on the `PATH`.
 fn browser() -> Option<(PathBuf, PathBuf)> {
     let which = |names: &[&str]| -> Option<PathBuf> {
         let path = std::env::var_os("PATH").unwrap_or_default();
-        for dir in std::env::split_paths(&path).chain([PathBuf::from("/usr/bin")]) {
+        for dir in std::env::split_paths(&path) {
             for n in names {
                 let p = dir.join(n);
                 if p.is_file() {
@@ -458,7 +459,10 @@ fn dashboard_pages_load_draw_data_and_acknowledge_an_alarm() {
             "CI is set but chromium/chromedriver are missing: install the Debian packages \
              `chromium chromium-driver` (.ci/run does)"
         );
-        eprintln!(
+        // Straight to the process's stderr: the test harness captures `eprintln!` of a passing
+        // test, and this line must be seen.
+        let _ = writeln!(
+            std::io::stderr(),
             "\n*** SKIPPED dashboard_browser: install chromium chromium-driver \
              (apt-get install chromium chromium-driver) to run the browser test ***\n"
         );
