@@ -322,7 +322,9 @@ pub struct EventSignals {
     pub acceleration_fit: Vec<f32>,
     /// The two FAD channels, upstream first.
     pub fad: [Vec<f32>; 2],
-    /// Sample index (fractional) at which each axle passed the first FAD sensor.
+    /// Sample index (fractional, from `start_ns`) at which each axle passed halfway between the
+    /// lane's FAD sensors (mid-span on the default site): its passage over the first FAD sensor
+    /// plus half the FAD-to-FAD delay.
     pub axle_samples: Vec<f64>,
 }
 
