@@ -951,6 +951,7 @@ fn calibration(site: &Site) -> Calibration {
                 temperature_range_c: [12.0, 18.0],
                 speed_range_mps: [20.0, 25.0],
                 fad_distance_m: None,
+                acceleration_bands: Vec::new(),
             })
             .collect(),
     }

@@ -15,6 +15,7 @@ use bridgewatch::vbi::road::lane_profiles;
 use bridgewatch::vbi::sim::Simulator;
 use bridgewatch::vbi::traffic::{TrafficGenerator, calibration_run};
 use bridgewatch::wim::calibrate::{self, CalibrationMethod};
+use bridgewatch::wim::engine::match_truth;
 use bridgewatch::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
 use bridgewatch::wim::{Calibration, WimEngine, WimOutput};
 
@@ -118,14 +119,47 @@ fn run_traffic(
 ) -> EvaluationReport {
     let traffic = TrafficGenerator::new(site, traffic_seed).expect("traffic");
     let (blocks, truths) = simulate(site, traffic_seed, traffic, duration_s);
-    let (recs, rej) = weigh(site, Some(cal.clone()), &blocks);
+    weigh_and_evaluate(site, cal, &blocks, &truths)
+}
+
+/// `blocks` weighed with `cal`, evaluated against `truths`.
+fn weigh_and_evaluate(
+    site: &Site,
+    cal: &Calibration,
+    blocks: &[Block],
+    truths: &[VehicleTruth],
+) -> EvaluationReport {
+    let (recs, rej) = weigh(site, Some(cal.clone()), blocks);
+    print_axle_count_misses(&recs, truths);
     // Truths still on (or short of) the bridge when the recording ends are not counted.
     let end = blocks.last().map_or(0, |b| b.start_ns + b.duration_ns()) - 2 * NS_PER_S;
     let opts = EvaluateOptions {
         truth_until_ns: Some(end),
         ..Default::default()
     };
-    evaluate(&recs, &truths, &rej, &opts)
+    evaluate(&recs, truths, &rej, &opts)
+}
+
+/// Print every matched truck whose detected axle count differs from its truth (class, speed,
+/// GVW, detected vs true spacings): the failure modes behind the axle-count figure.
+fn print_axle_count_misses(recs: &[VehicleRecord], truths: &[VehicleTruth]) {
+    for (ri, ti) in match_truth(recs, truths, NS_PER_S / 5) {
+        let (r, t) = (&recs[ri], &truths[ti]);
+        if r.axle_count() != t.axle_loads_n.len() {
+            println!(
+                "axle miss: lane {} class {} -> {} v {:.1} m/s GVW {:.0} kN loads {:.0?} kN spacings {:.2?} -> {:.2?} flags {:?}",
+                t.lane,
+                t.class,
+                r.class,
+                t.speed_mps,
+                t.gvw_n / 1e3,
+                t.axle_loads_n.iter().map(|w| w / 1e3).collect::<Vec<_>>(),
+                t.spacings_m,
+                r.spacings_m,
+                r.flags
+            );
+        }
+    }
 }
 
 /// The default test site: calibration from 10 trucks per lane (seed 3), traffic seed 9.
@@ -160,11 +194,14 @@ fn acceptance_figures_on_simulated_traffic() {
         "{}",
         d.axle_count_correct_pct
     );
-    // Speed within 1 % for ≥ 95 % (95.4 % here; 94.8–96.1 % on the 1 h seeds) — asserted at 93 %.
-    assert!(d.speed_within_pct >= 93.0, "{}", d.speed_within_pct);
-    // Spacings within 2 % for ≥ 95 %: NOT met — 83.2 % reached (a 1.3 m tridem spacing allows
-    // 2.6 cm, half a sample at 24 m/s; see docs/wim.md) — asserted at 80 %.
-    assert!(d.spacings_within_pct >= 80.0, "{}", d.spacings_within_pct);
+    // Speed within 1 % for ≥ 95 %: 99.85 % here, 100 % on the 1 h seeds, with the axle times
+    // and the FAD delay fitted jointly on both gauges (wim::fadfit; 95.4 % with per-peak
+    // parabolas) — asserted at the target.
+    assert!(d.speed_within_pct >= 95.0, "{}", d.speed_within_pct);
+    // Spacings within 2 % for ≥ 95 %: 97.0 % (83.2 % with per-peak parabolas: a 1.3 m tridem
+    // spacing allows 2.6 cm, half a sample at 24 m/s, and the neighbour wheel dragged each
+    // parabola by about that) — asserted at the target.
+    assert!(d.spacings_within_pct >= 95.0, "{}", d.spacings_within_pct);
     // Strain B-WIM: gross weight A(5), groups and single axles at least B+(7).
     let class = |c: &Option<bridgewatch::wim::cost323::CriterionResult>| {
         c.as_ref().and_then(|c| c.class.clone()).unwrap_or_default()
@@ -189,35 +226,61 @@ fn acceptance_figures_on_simulated_traffic() {
 fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
     // seed-000 §3.4: acceleration B-WIM is inaccurate per vehicle but its statistics repeat from
     // one traffic sample to the next (mean error −5.9/−5.8/−6.0 % on a smooth road,
-    // −61.5/−61.8/−61.7 % on class A, three sets each). Measured here (class A): bias
-    // +21.7/+28.2/+25.0 %, spread 56.4/62.5/59.6 %. Three
-    // independent one-hour traffic seeds on the same road and calibration: the spreads must
-    // agree within 25 % of their mean and the biases within a third of the spread.
+    // −61.5/−61.8/−61.7 % on class A, three sets each). Three independent one-hour traffic
+    // seeds on the same road and calibration, weighed twice: with the acceleration lines per
+    // speed band (the engine's default when the calibration has enough trucks) and with one line
+    // for all speeds (the bands removed from the file). For each, the spreads must agree within
+    // 25 % of their mean and the biases within a third of the spread. Figures in docs/wim.md.
     let s = site(20_000.0);
     let cal = calibrated(&s, CALIB_TRUCKS, CALIB_SEED);
-    let mut stats = Vec::new();
-    for seed in [21, 22, 23] {
-        let r = run_traffic(&s, &cal, seed, 3600.0);
-        let a = r.acceleration.expect("acceleration results");
-        println!(
-            "seed {seed}: n {} bias {:+.2} % spread {:.2} % (axle count right {:.2} %, speed within 1 % {:.2} %)",
-            a.n,
-            a.gvw_bias_pct,
-            a.gvw_spread_pct,
-            r.detection.axle_count_correct_pct,
-            r.detection.speed_within_pct
-        );
-        stats.push((a.gvw_bias_pct, a.gvw_spread_pct));
-        assert!(r.detection.axle_count_correct_pct >= 96.0, "seed {seed}");
+    assert!(
+        cal.lanes.iter().all(|l| l.acceleration_bands.len() >= 2),
+        "speed bands calibrated"
+    );
+    let mut single = cal.clone();
+    for l in &mut single.lanes {
+        l.acceleration_bands.clear();
     }
-    let mean_spread = stats.iter().map(|s| s.1).sum::<f64>() / 3.0;
-    for (bias, spread) in &stats {
-        assert!(
-            (spread - mean_spread).abs() < 0.25 * mean_spread,
-            "{stats:?}"
-        );
-        let mean_bias = stats.iter().map(|s| s.0).sum::<f64>() / 3.0;
-        assert!((bias - mean_bias).abs() < mean_spread / 3.0, "{stats:?}");
+    let mut stats = [Vec::new(), Vec::new()];
+    let mut axles_ok = 0;
+    for seed in [21, 22, 23] {
+        let traffic = TrafficGenerator::new(&s, seed).expect("traffic");
+        let (blocks, truths) = simulate(&s, seed, traffic, 3600.0);
+        for (k, (name, c)) in [("speed bands", &cal), ("one line", &single)]
+            .into_iter()
+            .enumerate()
+        {
+            let r = weigh_and_evaluate(&s, c, &blocks, &truths);
+            let a = r.acceleration.expect("acceleration results");
+            println!(
+                "seed {seed} ({name}): n {} bias {:+.2} % spread {:.2} % (axle count right {:.2} %, speed within 1 % {:.2} %, spacings within 2 % {:.2} %)",
+                a.n,
+                a.gvw_bias_pct,
+                a.gvw_spread_pct,
+                r.detection.axle_count_correct_pct,
+                r.detection.speed_within_pct,
+                r.detection.spacings_within_pct
+            );
+            stats[k].push((a.gvw_bias_pct, a.gvw_spread_pct));
+            if k == 0 {
+                // Issue 3: speed within 1 % and spacings within 2 % for ≥ 95 % on every seed.
+                assert!(r.detection.speed_within_pct >= 95.0, "seed {seed}");
+                assert!(r.detection.spacings_within_pct >= 95.0, "seed {seed}");
+                assert!(r.detection.axle_count_correct_pct >= 96.0, "seed {seed}");
+                if r.detection.axle_count_correct_pct >= 99.0 {
+                    axles_ok += 1;
+                }
+            }
+        }
+    }
+    println!("axle count ≥ 99 % on {axles_ok} of 3 seeds");
+    for st in &stats {
+        let mean_spread = st.iter().map(|s| s.1).sum::<f64>() / 3.0;
+        let mean_bias = st.iter().map(|s| s.0).sum::<f64>() / 3.0;
+        for (bias, spread) in st {
+            assert!((spread - mean_spread).abs() < 0.25 * mean_spread, "{st:?}");
+            assert!((bias - mean_bias).abs() < mean_spread / 3.0, "{st:?}");
+        }
     }
 }
 

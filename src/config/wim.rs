@@ -69,6 +69,12 @@ pub struct WimConfig {
     /// An axle the Moses solve gives less than this (or less than 5 % of the heaviest axle) is
     /// a ghost of the deck's vibration on the FAD sensors and is dropped, N.
     pub min_axle_load_n: f64,
+    /// Starting width (σ along the lane) of one wheel's local response on a FAD gauge for the
+    /// joint axle-time fit (`wim::fadfit`), m; the fit refines it per event.
+    pub fad_kernel_width_m: f64,
+    /// Calibration trucks per speed band of the acceleration line (bands overlap by half;
+    /// fewer than two bands' worth of trucks, or 0: one line for all speeds).
+    pub accel_band_trucks: usize,
 }
 
 impl Default for WimConfig {
@@ -107,6 +113,8 @@ impl Default for WimConfig {
             free_vibration_band_hz: [8.0, 80.0],
             free_vibration_min_s: 0.12,
             min_axle_load_n: 6.0e3,
+            fad_kernel_width_m: 0.15,
+            accel_band_trucks: 4,
         }
     }
 }
@@ -129,6 +137,7 @@ impl WimConfig {
             ("overload_axle_n", self.overload_axle_n),
             ("overload_gvw_n", self.overload_gvw_n),
             ("poor_fit_ratio", self.poor_fit_ratio),
+            ("fad_kernel_width_m", self.fad_kernel_width_m),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {

@@ -73,6 +73,34 @@ pub fn calibrated_design(
     })
 }
 
+/// Calibrated acceleration design matrix from speed-band lines (per unit v², sorted by their
+/// speed `(speed_mps, line)`): v²·a_v(s − d_j), a_v the linear blend of the two bands whose
+/// speeds bracket `speed_mps` (the nearest band outside their range).
+pub fn banded_design(
+    bands: &[(f64, &InfluenceLine)],
+    first_axle_s: &[f64],
+    offsets_m: &[f64],
+    speed_mps: f64,
+) -> Option<DMatrix<f64>> {
+    let (lo, hi, w) = match bands.iter().position(|(v, _)| *v >= speed_mps) {
+        None => (bands.last()?.1, bands.last()?.1, 0.0),
+        Some(0) => (bands[0].1, bands[0].1, 0.0),
+        Some(k) => {
+            let (v0, v1) = (bands[k - 1].0, bands[k].0);
+            (bands[k - 1].1, bands[k].1, (speed_mps - v0) / (v1 - v0))
+        }
+    };
+    let v2 = speed_mps * speed_mps;
+    Some(DMatrix::from_fn(
+        first_axle_s.len(),
+        offsets_m.len(),
+        |i, j| {
+            let s = first_axle_s[i] - offsets_m[j];
+            v2 * ((1.0 - w) * lo.at(s) + w * hi.at(s))
+        },
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -121,5 +149,22 @@ mod tests {
                 b[(i, 0)]
             );
         }
+    }
+
+    #[test]
+    fn banded_design_blends_the_two_bands_around_the_speed() {
+        // Constant lines 1 at 20 m/s and 3 at 24 m/s: at 23 m/s the blend is 1 + 3/4·2 = 2.5,
+        // times v² = 529; below the first band its line (1·v²), above the last its line (3·v²).
+        let c = |k: f64| InfluenceLine::from_fn(-1.0, 0.1, 100, move |_| k);
+        let (a, b) = (c(1.0), c(3.0));
+        let bands = [(20.0, &a), (24.0, &b)];
+        let s = [0.0, 1.0, 2.0];
+        let m = banded_design(&bands, &s, &[0.0, 0.5], 23.0).unwrap();
+        assert!(m.iter().all(|x| (x - 2.5 * 529.0).abs() < 1e-9), "{m}");
+        let m = banded_design(&bands, &s, &[0.0], 18.0).unwrap();
+        assert!(m.iter().all(|x| (x - 324.0).abs() < 1e-9));
+        let m = banded_design(&bands, &s, &[0.0], 25.0).unwrap();
+        assert!(m.iter().all(|x| (x - 3.0 * 625.0).abs() < 1e-9));
+        assert!(banded_design(&[], &s, &[0.0], 25.0).is_none());
     }
 }

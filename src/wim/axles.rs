@@ -103,6 +103,18 @@ pub fn filtered_pair(fad1: &[f64], fad2: &[f64], beta: f64, p: &AxleParams) -> [
     }
 }
 
+/// The detector's band-pass ([`filtered`]) of the vibration-cancelled difference `FAD1 −
+/// beta·FAD2` (`beta` as in [`filtered_pair`]): each FAD1 wheel a positive peak, each FAD2 wheel
+/// a negative one, the deck's first mode cancelled. What [`super::fadfit`] fits. Zeros when the
+/// inputs cannot be filtered.
+pub fn filtered_difference(fad1: &[f64], fad2: &[f64], beta: f64, p: &AxleParams) -> Vec<f64> {
+    if fad1.len() != fad2.len() || !(beta.is_finite() && beta > 0.0) {
+        return vec![0.0; fad1.len()];
+    }
+    let d: Vec<f64> = fad1.iter().zip(fad2).map(|(a, b)| a - beta * b).collect();
+    filtered(&d, p)
+}
+
 /// Qualified maxima above `level` (`signal::peaks` with a drop of `(1 − dip)·level` on both
 /// sides), thinned so that no two are closer than `min_sep` samples (the higher one stays).
 pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Peak> {

@@ -56,6 +56,44 @@ pub struct LaneCalibration {
     /// older files: the geometric distance is used).
     #[serde(default)]
     pub fad_distance_m: Option<f64>,
+    /// Acceleration lines per speed band (per unit v², like `acceleration`), in increasing
+    /// speed; the engine interpolates between the two bands around the measured speed (absent
+    /// in older files, and empty when too few trucks: `acceleration` is used).
+    #[serde(default)]
+    pub acceleration_bands: Vec<SpeedBandLine>,
+}
+
+/// An acceleration line calibrated on the trucks of one speed band.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpeedBandLine {
+    /// Mean measured speed of the band's trucks, m/s (where the line applies exactly).
+    pub speed_mps: f64,
+    /// Slowest and fastest of them, m/s.
+    pub speed_range_mps: [f64; 2],
+    pub trucks: usize,
+    pub line: InfluenceLine,
+}
+
+/// Overlapping speed bands of `per_band` consecutive trucks (by speed), each band starting
+/// `per_band / 2` trucks after the previous one, the last ending at the fastest truck: index
+/// ranges into the speed-sorted trucks. None when there are fewer than 2·`per_band` trucks
+/// (one band would be the all-truck line) or `per_band` < 2.
+pub fn speed_bands(n: usize, per_band: usize) -> Vec<std::ops::Range<usize>> {
+    if per_band < 2 || n < 2 * per_band {
+        return Vec::new();
+    }
+    let stride = (per_band / 2).max(1);
+    let mut out = Vec::new();
+    let mut a = 0;
+    loop {
+        if a + per_band >= n {
+            out.push(n - per_band..n);
+            break;
+        }
+        out.push(a..a + per_band);
+        a += stride;
+    }
+    out
 }
 
 /// A calibration file.
@@ -109,7 +147,13 @@ impl Calibration {
                     || il.ordinates.len() < 2
                     || il.ordinates.iter().any(|x| !x.is_finite())
             };
-            if bad(&l.strain) || l.acceleration.as_ref().is_some_and(bad) {
+            if bad(&l.strain)
+                || l.acceleration.as_ref().is_some_and(bad)
+                || l.acceleration_bands.iter().any(|b| bad(&b.line))
+                || l.acceleration_bands
+                    .windows(2)
+                    .any(|w| !(w[0].speed_mps < w[1].speed_mps))
+            {
                 return Err(WimError::CalibrationFile(format!(
                     "lane {}: malformed influence line",
                     l.lane
@@ -354,6 +398,7 @@ pub fn calibrate(
             temperature_range_c: [f64::NAN; 2],
             speed_range_mps: [f64::NAN; 2],
             fad_distance_m: Some(geometric * median(ratios)),
+            acceleration_bands: Vec::new(),
         });
     }
     let distances: Vec<(u8, Option<f64>)> = speed_only
@@ -417,6 +462,36 @@ pub fn calibrate(
             } else {
                 None
             };
+        // Speed bands: the derived acceleration holds the deck's vibration, whose phase
+        // relative to the axles runs with speed, so one line per unit v² fits one speed only.
+        let mut acceleration_bands = Vec::new();
+        if acceleration.is_some() {
+            let mut by_speed = passes.clone();
+            by_speed.sort_by(|a, b| a.record.speed_mps.total_cmp(&b.record.speed_mps));
+            for band in speed_bands(by_speed.len(), site.wim.accel_band_trucks) {
+                let trucks = &by_speed[band];
+                let line = calibrate_line(
+                    trucks,
+                    |p| {
+                        let v2 = p.record.speed_mps.powi(2);
+                        p.signals
+                            .acceleration
+                            .iter()
+                            .map(|x| f64::from(*x) / v2)
+                            .collect()
+                    },
+                    &g,
+                    method,
+                )?;
+                let v: Vec<f64> = trucks.iter().map(|p| p.record.speed_mps).collect();
+                acceleration_bands.push(SpeedBandLine {
+                    speed_mps: v.iter().sum::<f64>() / v.len() as f64,
+                    speed_range_mps: [v[0], v[v.len() - 1]],
+                    trucks: v.len(),
+                    line,
+                });
+            }
+        }
         let range = |f: &dyn Fn(&TruckPass) -> f64| {
             passes
                 .iter()
@@ -438,6 +513,7 @@ pub fn calibrate(
                 .iter()
                 .find(|(id, _)| *id == lane.id)
                 .and_then(|(_, d)| *d),
+            acceleration_bands,
         });
     }
     if lanes.is_empty() {
@@ -452,4 +528,18 @@ pub fn calibrate(
         method,
         lanes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::speed_bands;
+
+    #[test]
+    fn speed_bands_overlap_by_half_and_end_at_the_fastest_truck() {
+        // 11 trucks, 4 per band, stride 2 (by hand): 0..4, 2..6, 4..8, 6..10, then 7..11.
+        assert_eq!(speed_bands(11, 4), vec![0..4, 2..6, 4..8, 6..10, 7..11]);
+        assert_eq!(speed_bands(8, 4), vec![0..4, 2..6, 4..8]);
+        assert!(speed_bands(7, 4).is_empty());
+        assert!(speed_bands(20, 0).is_empty());
+    }
 }

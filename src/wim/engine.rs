@@ -12,6 +12,7 @@
 
 use super::axles::{self, AxleParams};
 use super::calibrate::Calibration;
+use super::fadfit::{self, FadFitParams};
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use super::offset::{NoiseTracker, ZeroTracker};
 use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
@@ -54,6 +55,8 @@ struct LaneState {
     single_il: Option<InfluenceLine>,
     /// Calibrated acceleration line per unit v².
     accel_il: Option<InfluenceLine>,
+    /// Calibrated acceleration lines per speed band, (band speed, line), increasing speed.
+    accel_bands: Vec<(f64, InfluenceLine)>,
     calibrated: bool,
     chi2_sum: f64,
     chi2_n: u64,
@@ -76,6 +79,7 @@ pub struct WimEngine {
     temperature: Option<f64>,
     trig: TriggerParams,
     axle_p: AxleParams,
+    fadfit: FadFitParams,
     moses: MosesParams,
     /// Second-derivative filter of acceleration B-WIM.
     sg: Option<SavitzkyGolay>,
@@ -139,6 +143,12 @@ impl WimEngine {
                 strain_il,
                 single_il,
                 accel_il: cal.and_then(|c| c.acceleration.clone()),
+                accel_bands: cal.map_or_else(Vec::new, |c| {
+                    c.acceleration_bands
+                        .iter()
+                        .map(|b| (b.speed_mps, b.line.clone()))
+                        .collect()
+                }),
                 calibrated: cal.is_some(),
                 chi2_sum: 0.0,
                 chi2_n: 0,
@@ -188,6 +198,7 @@ impl WimEngine {
             anchor: (0, 0),
             temperature: None,
             trig,
+            fadfit: FadFitParams::new(axle_p.short_window, axle_p.long_window),
             axle_p,
             sg: accel::differentiator(site.wim.accel_sg_window, fs),
             scratch: Vec::new(),
@@ -633,9 +644,24 @@ impl WimEngine {
             speed::from_lag(d_axle, dist, fs).ok_or(("bad_speed", format!("delay {d_axle}")))?;
         let v_xc =
             speed::xcorr_delay(&f1, &f2, times.lag).and_then(|l| speed::from_lag(l, dist, fs));
-        let v = v_axle;
+        // Per-axle positions: mean of both sensors' timings, referred to FAD1; then all axles
+        // timed jointly on both sensors (`fadfit`), which also gives the delay.
+        let mut t_axle: Vec<f64> = times
+            .t1
+            .iter()
+            .zip(&times.t2)
+            .map(|(a, b)| 0.5 * (a + b) - 0.5 * d_axle)
+            .collect();
+        let mut d_axle = d_axle;
+        let z = axles::filtered_difference(&fad1, &fad2, ls.fad_beta, &self.axle_p);
+        let sigma0 = self.cfg.fad_kernel_width_m * fs / v_axle;
+        if let Some(f) = fadfit::fit(&z, &t_axle, d_axle, sigma0, &self.fadfit) {
+            t_axle = f.t1;
+            d_axle = f.lag;
+        }
+        let v = speed::from_lag(d_axle, dist, fs).unwrap_or(v_axle);
         if let Some(vx) = v_xc
-            && speed::mismatch(vx, v_axle) > self.cfg.speed_mismatch_ratio
+            && speed::mismatch(vx, v) > self.cfg.speed_mismatch_ratio
         {
             flags.set(WarningFlags::SPEED_MISMATCH);
         }
@@ -645,13 +671,6 @@ impl WimEngine {
         if other_busy {
             flags.set(WarningFlags::MULTIPLE_PRESENCE);
         }
-        // Per-axle positions: mean of both sensors' timings, referred to FAD1.
-        let mut t_axle: Vec<f64> = times
-            .t1
-            .iter()
-            .zip(&times.t2)
-            .map(|(a, b)| 0.5 * (a + b) - 0.5 * d_axle)
-            .collect();
         let l = self.site.bridge.length_m();
         let noise_var = self.lanes[k].noise.variance() * scale * scale;
         // Moses, then drop ghost axles (the deck's vibration can pass for a light axle on the FAD
@@ -712,7 +731,10 @@ impl WimEngine {
             } else {
                 x
             };
+            let bands: Vec<(f64, &InfluenceLine)> =
+                ls.accel_bands.iter().map(|(v, l)| (*v, l)).collect();
             let phi_a = match (&ls.accel_il, &ls.single_il) {
+                _ if !bands.is_empty() => accel::banded_design(&bands, &s_first, &offsets, v),
                 (Some(il), _) => Some(accel::calibrated_design(il, &s_first, &offsets, v)),
                 (None, Some(sil)) => Some(accel::theoretical_design(sil, &s_first, &offsets, sg)),
                 _ => None,

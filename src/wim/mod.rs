@@ -15,6 +15,7 @@ pub mod calibrate;
 pub mod cost323;
 pub mod engine;
 pub mod evaluate;
+pub mod fadfit;
 pub mod il;
 pub mod offset;
 pub mod speed;

@@ -137,18 +137,21 @@ impl SampleRing {
         if start < self.oldest() || end > self.next || start >= end {
             return None;
         }
-        Some(
-            (start..end)
-                .map(|i| {
-                    let k = (i % self.cap as u64) as usize;
-                    if self.valid[ci][k] {
-                        f64::from(self.data[ci][k])
-                    } else {
-                        f64::NAN
-                    }
-                })
-                .collect(),
-        )
+        // One division for the first slot, then the (at most two) contiguous runs of the ring.
+        let n = (end - start) as usize;
+        let k0 = (start % self.cap as u64) as usize;
+        let (data, valid) = (&self.data[ci], &self.valid[ci]);
+        let run = |a: usize, b: usize| {
+            data[a..b]
+                .iter()
+                .zip(&valid[a..b])
+                .map(|(x, ok)| if *ok { f64::from(*x) } else { f64::NAN })
+        };
+        let first = (k0 + n).min(self.cap);
+        let mut out = Vec::with_capacity(n);
+        out.extend(run(k0, first));
+        out.extend(run(0, n - (first - k0)));
+        Some(out)
     }
 
     /// Forget everything and restart at global index `next`.
