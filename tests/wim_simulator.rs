@@ -187,10 +187,11 @@ fn acceptance_figures_on_simulated_traffic() {
         d.unmatched_records
     );
     assert!(d.rejects_by_reason.is_empty(), "{:?}", d.rejects_by_reason);
-    // Axle count: target ≥ 99 %, NOT met — 98.5 % reached (light empty trailers lose a tridem
-    // axle in the deck's vibration) — asserted at 97 %.
+    // Axle count ≥ 99 %: 100 % here (650 of 650), 99.2–99.6 % on the three 1 h seeds. Light
+    // tridem axles lost on the gauge nearer the entry (where the next axle's entry kink cancels
+    // the wheel's peak) are kept when the other gauge's vibration-cancelled signal confirms them.
     assert!(
-        d.axle_count_correct_pct >= 97.0,
+        d.axle_count_correct_pct >= 99.0,
         "{}",
         d.axle_count_correct_pct
     );
@@ -274,6 +275,9 @@ fn acceleration_bwim_spread_is_repeatable_across_traffic_seeds() {
         }
     }
     println!("axle count ≥ 99 % on {axles_ok} of 3 seeds");
+    // Issue 3: axle count ≥ 99 % — on at least two of the three independent seeds (measured:
+    // all three, 99.2–99.6 %; one or two misses of ~250 trucks decide it).
+    assert!(axles_ok >= 2, "{axles_ok}");
     for st in &stats {
         let mean_spread = st.iter().map(|s| s.1).sum::<f64>() / 3.0;
         let mean_bias = st.iter().map(|s| s.0).sum::<f64>() / 3.0;

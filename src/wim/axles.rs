@@ -118,8 +118,17 @@ pub fn filtered_difference(fad1: &[f64], fad2: &[f64], beta: f64, p: &AxleParams
 /// Qualified maxima above `level` (`signal::peaks` with a drop of `(1 − dip)·level` on both
 /// sides), thinned so that no two are closer than `min_sep` samples (the higher one stays).
 pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Peak> {
-    let found =
-        signal_peaks(x, PeakParams::new(((1.0 - dip) * level).max(0.0), 0.0)).unwrap_or_default();
+    // Maxima below 0.95 × the level are skipped before `signal::peaks` walks their flanks (a
+    // parabola's vertex lifts a sample by at most a few per cent; the level is applied to the
+    // vertex below). Noise maxima are most of the maxima, and their walks most of the cost.
+    let xmax = x.iter().copied().fold(0.0f64, f64::max);
+    let fraction = if xmax > 0.0 {
+        (0.95 * level / xmax).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let found = signal_peaks(x, PeakParams::new(((1.0 - dip) * level).max(0.0), fraction))
+        .unwrap_or_default();
     let mut out: Vec<Peak> = Vec::new();
     for p in found.into_iter().filter(|p| p.value > level) {
         let p = Peak {
@@ -246,25 +255,35 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
                 used[k] = true;
                 axles.push((a.pos, b.pos, a.height.max(b.height)));
             }
-            None => lone.push((a.pos, a.pos + lag, a.height, f2)),
+            None => lone.push((a.pos, a.pos + lag, a.height, 1)),
         }
     }
     for (k, b) in c2.iter().enumerate() {
         if !used[k] {
-            lone.push((b.pos - lag, b.pos, b.height, f1));
+            lone.push((b.pos - lag, b.pos, b.height, 0));
         }
     }
-    // A light axle can hide in the deck's vibration on one sensor: keep a lone candidate when
-    // the other sensor is clearly positive where it should peak (Moses weeds out ghosts).
+    // A light axle can hide on one sensor — in the deck's vibration, or (on a tridem passing
+    // the gauge nearer the entry) under the negative band-passed kink of the next axle entering
+    // the bridge a few samples earlier: keep a lone candidate when the other sensor's `f`, or
+    // its vibration-cancelled `g`, is clearly positive where it should peak (Moses weeds out
+    // ghosts).
     let mut extra = false;
+    let fs = [f1, f2];
     for (t1, t2, h, other) in lone {
-        let t_other = if std::ptr::eq(other, f2) { t2 } else { t1 };
-        let i = t_other.round();
-        if i >= 0.0
-            && (i as usize) < other.len()
-            && t1 >= 0.0
-            && other[i as usize] >= p.single_sensor_ratio * level
-        {
+        let i = if other == 1 { t2 } else { t1 }.round();
+        if i < 0.0 || t1 < 0.0 {
+            continue;
+        }
+        let i = i as usize;
+        let by_f = fs[other]
+            .get(i)
+            .is_some_and(|x| *x >= p.single_sensor_ratio * level);
+        let by_g = g_ok
+            && g[other]
+                .get(i)
+                .is_some_and(|x| *x >= p.single_sensor_ratio * g_level);
+        if by_f || by_g {
             axles.push((t1, t2, h));
             extra = true;
         }

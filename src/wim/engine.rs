@@ -804,7 +804,7 @@ impl WimEngine {
             flags.set(WarningFlags::MULTIPLE_PRESENCE);
             flags.set(WarningFlags::SPLIT);
         }
-        let mut out = Vec::new();
+        let mut records = Vec::new();
         for c in cuts.windows(2) {
             let (a, b) = (c[0], c[1]);
             let sub = |w: &WeighResult| WeighResult {
@@ -843,10 +843,24 @@ impl WimEngine {
                 flags: f,
                 truth_id: None,
             };
-            out.push(WimOutput::Vehicle {
-                record: Box::new(record),
-                signals: Box::new(signals.clone()),
-            });
+            records.push(record);
+        }
+        // The event's signals go with every record of it (moved into the last one).
+        let n = records.len();
+        let mut signals = Some(signals);
+        let mut out = Vec::with_capacity(n);
+        for (i, record) in records.into_iter().enumerate() {
+            let sig = if i + 1 == n {
+                signals.take()
+            } else {
+                signals.clone()
+            };
+            if let Some(sig) = sig {
+                out.push(WimOutput::Vehicle {
+                    record: Box::new(record),
+                    signals: Box::new(sig),
+                });
+            }
         }
         Ok(out)
     }
