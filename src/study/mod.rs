@@ -7,7 +7,11 @@
 //! disk and tests assert on its numbers. Studies may use both cores (scoped threads); results do
 //! not depend on the number of threads.
 
+pub mod bias;
+pub mod chain;
+pub mod feasibility;
 pub mod report;
+pub mod stiffness;
 
 use crate::config::Site;
 
@@ -86,7 +90,23 @@ impl Progress for NoProgress {
 type StudyFn = fn(&Site, &StudyOptions, &dyn Progress) -> Result<Report, StudyError>;
 
 /// Every study: name, one-line description, function.
-const STUDIES: &[(&str, &str, StudyFn)] = &[];
+const STUDIES: &[(&str, &str, StudyFn)] = &[
+    (
+        "feasibility",
+        "seed-000 Figs. 3-4: first-peak acceleration vs axle mass on 3 roads; superposition",
+        feasibility::run,
+    ),
+    (
+        "bias",
+        "seed-000 Fig. 6: acceleration B-WIM GVW bias of 3 x 500 half-cars, smooth and class A",
+        bias::run,
+    ),
+    (
+        "stiffness",
+        "seed-000 Fig. 10: std of acceleration B-WIM GVW and f1 against stiffness loss 0-10 %",
+        stiffness::run,
+    ),
+];
 
 /// The names of the known studies.
 pub fn names() -> Vec<&'static str> {
