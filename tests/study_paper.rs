@@ -78,7 +78,16 @@ fn bias_is_negative_rougher_on_class_a_and_repeats_from_set_to_set() {
         assert!(strain.abs() < 3.0, "{key}: strain bias {strain}");
     }
     // The road profile is the main cause of the bias (seed-000 §3.4).
-    assert!(num(&r, "class_a_acc_mean_error_pct") < num(&r, "smooth_acc_mean_error_pct") - 10.0);
+    let class_a = num(&r, "class_a_acc_mean_error_pct");
+    assert!(class_a < num(&r, "smooth_acc_mean_error_pct") - 10.0);
+    // The bias belongs to the lines: calibrated from vehicles like the measured ones on the same
+    // road (seed-000 §6 item 1 b), the line absorbs the road's dynamic part and the class-A bias
+    // shrinks to less than half (measured −52.7 % → +0.0 % at this scale).
+    let matched = num(&r, "class_a_halfcar_lines_acc_mean_error_pct");
+    assert!(
+        matched.abs() < 0.5 * class_a.abs(),
+        "{matched} vs {class_a}"
+    );
 }
 
 #[test]

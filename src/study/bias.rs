@@ -96,6 +96,16 @@ fn histogram(x: &[f64], w: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// The lines a variant weighs with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Lines {
+    /// The product's calibration: 5-axle trucks (+ one 2-axle) at traffic speeds, every lane.
+    Trucks,
+    /// seed-000 §6 item 1 (b): calibration by vehicles like the measured ones — 10 half-cars of
+    /// the same population at ~80 km/h, lane 1.
+    HalfCars,
+}
+
 /// Run the study.
 pub fn run(
     site: &Site,
@@ -105,18 +115,38 @@ pub fn run(
     let n = opts.scaled(VEHICLES_PER_SET, 10);
     let roads = roads(site);
     let sites: Vec<Site> = roads.iter().map(|r| site_on(site, r.2.clone())).collect();
-    progress.start(roads.len() as u64, "calibrations");
-    let cals: Vec<Calibration> = chain::parallel(&sites, opts.workers(), |s| {
-        let c = crate::daemon::simulated_calibration(s, CALIBRATION_TRUCKS, opts.seed)
-            .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?;
+    // (road index, lines) of every variant; the first two are the paper's Fig. 6a/6b.
+    let variants: Vec<(usize, Lines)> = [Lines::Trucks, Lines::HalfCars]
+        .iter()
+        .flat_map(|l| (0..roads.len()).map(move |r| (r, *l)))
+        .collect();
+    progress.start(variants.len() as u64, "calibrations");
+    let cals: Vec<Calibration> = chain::parallel(&variants, opts.workers(), |&(r, lines)| {
+        let c = match lines {
+            Lines::Trucks => {
+                crate::daemon::simulated_calibration(&sites[r], CALIBRATION_TRUCKS, opts.seed)
+                    .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?
+            }
+            Lines::HalfCars => {
+                let seed = opts.seed.wrapping_mul(1000) + 999;
+                let cars = chain::spaced(
+                    &sites[r],
+                    half_car_population(CALIBRATION_TRUCKS, seed),
+                    GAP_S,
+                );
+                chain::calibrate_with(&sites[r], seed, cars)?
+            }
+        };
         progress.advance(1);
         Ok(c)
     })?;
-    let jobs: Vec<(usize, usize)> = (0..roads.len())
-        .flat_map(|r| (0..SETS).map(move |s| (r, s)))
+    let jobs: Vec<(usize, usize)> = (0..variants.len())
+        .flat_map(|v| (0..SETS).map(move |s| (v, s)))
         .collect();
     progress.start((jobs.len() * n) as u64, "half-cars");
-    let runs: Vec<ChainRun> = chain::parallel(&jobs, opts.workers(), |&(r, s)| {
+    let runs: Vec<ChainRun> = chain::parallel(&jobs, opts.workers(), |&(v, s)| {
+        let r = variants[v].0;
+        // The same sets for both kinds of lines: only the lines differ.
         let seed = set_seed(opts.seed, r, s);
         let cars = chain::spaced(&sites[r], half_car_population(n, seed), GAP_S);
         chain::run_chain(
@@ -124,7 +154,7 @@ pub fn run(
             seed,
             cars,
             chain::global_loss(0.0),
-            &cals[r],
+            &cals[v],
             progress,
         )
     })?;
@@ -163,8 +193,16 @@ pub fn run(
         "vehicles per 5 % bin",
     );
     let mut summary = String::new();
-    for (ri, (key, label, _)) in roads.iter().enumerate() {
-        let st: Vec<SetStats> = (0..SETS).map(|s| stats(&runs[ri * SETS + s])).collect();
+    for (vi, &(ri, lines)) in variants.iter().enumerate() {
+        let (road_key, road_label, _) = &roads[ri];
+        let (key, label) = match lines {
+            Lines::Trucks => (road_key.to_string(), road_label.to_string()),
+            Lines::HalfCars => (
+                format!("{road_key}_halfcar_lines"),
+                format!("{road_label}, half-car lines"),
+            ),
+        };
+        let st: Vec<SetStats> = (0..SETS).map(|s| stats(&runs[vi * SETS + s])).collect();
         for (s, x) in st.iter().enumerate() {
             table.push_str(&format!(
                 "| {label} | {} | {} | {} | {:+.2} | {:.2} | {:+.2} | {:.2} | {:+.1} |\n",
@@ -188,11 +226,13 @@ pub fn run(
             );
             rep.number(&format!("{key}_set{}_weighed", s + 1), x.n);
             rep.number(&format!("{key}_set{}_missed", s + 1), x.missed);
-            fig_hist = fig_hist.with(Series::new(
-                format!("{label}, set {}", s + 1),
-                SeriesStyle::LinePoints,
-                histogram(&runs[ri * SETS + s].acceleration_errors_pct(), 5.0),
-            ));
+            if lines == Lines::Trucks {
+                fig_hist = fig_hist.with(Series::new(
+                    format!("{label}, set {}", s + 1),
+                    SeriesStyle::LinePoints,
+                    histogram(&runs[vi * SETS + s].acceleration_errors_pct(), 5.0),
+                ));
+            }
         }
         let means: Vec<f64> = st.iter().map(|x| x.acc_mean).collect();
         let smeans: Vec<f64> = st.iter().map(|x| x.strain_mean).collect();
@@ -239,8 +279,9 @@ pub fn run(
                     .enumerate()
                     .map(|(i, m)| ((i + 1) as f64, *m))
                     .collect(),
-            ))
-            .with(Series::new(
+            ));
+        if lines == Lines::Trucks {
+            fig_means = fig_means.with(Series::new(
                 format!("paper (acceleration), {label}"),
                 SeriesStyle::Points,
                 paper[ri]
@@ -249,6 +290,7 @@ pub fn run(
                     .map(|(i, m)| ((i + 1) as f64, *m))
                     .collect(),
             ));
+        }
     }
     rep.section("Result", summary);
     rep.section("Per set", table);
@@ -259,8 +301,12 @@ pub fn run(
              random per vehicle) crossing lane 1 alone, {GAP_S} s apart, simulated with sensor \
              noise and weighed by `WimEngine` with influence lines calibrated from \
              {CALIBRATION_TRUCKS} simulated trucks per lane on the same road and the healthy \
-             bridge (`daemon::simulated_calibration`). Errors are (inferred − true)/true GVW of \
-             the records matched to a truth. Differences to the paper: docs/studies.md."
+             bridge (`daemon::simulated_calibration`, the product's calibration). The \
+             \"half-car lines\" rows weigh the same sets with lines calibrated from \
+             {CALIBRATION_TRUCKS} half-cars of the same population in lane 1 (a calibration \
+             vehicle like the measured ones, seed-000 §6 item 1 b). Errors are (inferred − \
+             true)/true GVW of the records matched to a truth. Differences to the paper: \
+             docs/studies.md."
         ),
     );
     rep.figure(fig_means);

@@ -10,6 +10,7 @@ use crate::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
 use crate::study::{Progress, StudyError};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
+use crate::wim::calibrate::{CalibrationMethod, calibrate};
 use crate::wim::engine::match_truth;
 use crate::wim::evaluate::EvaluateOptions;
 use crate::wim::{Calibration, WimEngine, WimOutput};
@@ -48,6 +49,38 @@ pub fn spaced(site: &Site, mut truths: Vec<VehicleTruth>, gap_s: f64) -> Vec<Veh
         t.arrival_ns = start_ns + ((lead_s + k as f64 * gap_s) * NS_PER_S as f64) as i64;
     }
     truths
+}
+
+/// Influence lines calibrated from `truths` (known loads) crossing the site's road on the healthy
+/// bridge, weighed by the engine's own calibration (`wim::calibrate`, matrix method); lanes
+/// without a vehicle stay uncalibrated. `daemon::simulated_calibration` is this with the
+/// product's calibration trucks.
+pub fn calibrate_with(
+    site: &Site,
+    seed: u64,
+    truths: Vec<VehicleTruth>,
+) -> Result<Calibration, StudyError> {
+    let Some(last) = truths.last().map(|t| t.arrival_ns) else {
+        return Err(StudyError::Setup("calibration without vehicles".into()));
+    };
+    let tail_s = 6.0 + site.simulator.integration.free_vibration_s;
+    let sim = Simulator::new(site, seed, truths.into_iter(), DamageSchedule::new(&[]))?
+        .until_ns(last + (tail_s * NS_PER_S as f64) as i64);
+    let (mut blocks, mut seen) = (Vec::new(), Vec::new());
+    for item in sim {
+        match item {
+            SourceItem::Block(b) => blocks.push(b),
+            SourceItem::Truth(t) => seen.push(t),
+            SourceItem::Temperature(_) => {}
+        }
+    }
+    Ok(calibrate(
+        site,
+        &blocks,
+        &seen,
+        CalibrationMethod::Matrix,
+        "study",
+    )?)
 }
 
 /// What the chain made of a list of vehicles.
