@@ -214,7 +214,7 @@ pub fn run(
                 pts,
             ))
             .with(Series::new(
-                "",
+                format!("{label}: fit"),
                 SeriesStyle::Line,
                 vec![
                     (1.0, f.intercept + f.slope),
