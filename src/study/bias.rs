@@ -42,10 +42,13 @@ fn roads(site: &Site) -> Vec<(&'static str, &'static str, RoadProfileConfig)> {
     ]
 }
 
-/// The site on one road, isothermal, for the paper studies.
+/// The site on one road, isothermal, for the paper studies, weighing with seed-000's method:
+/// ONE acceleration influence line per lane (`wim.accel_band_trucks = 0`), not the product's
+/// per-speed-band lines (docs/wim.md; their figures are the wim acceptance test's).
 pub(crate) fn site_on(site: &Site, profile: RoadProfileConfig) -> Site {
     let mut s = chain::isothermal(site);
     s.simulator.road.profile = profile;
+    s.wim.accel_band_trucks = 0;
     s
 }
 
