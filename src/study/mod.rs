@@ -8,6 +8,7 @@
 //! not depend on the number of threads.
 
 pub mod report;
+pub mod year;
 
 use crate::config::Site;
 
@@ -86,7 +87,11 @@ impl Progress for NoProgress {
 type StudyFn = fn(&Site, &StudyOptions, &dyn Progress) -> Result<Report, StudyError>;
 
 /// Every study: name, one-line description, function.
-const STUDIES: &[(&str, &str, StudyFn)] = &[];
+const STUDIES: &[(&str, &str, StudyFn)] = &[(
+    "year",
+    "a healthy year of full default-site traffic through simulator, B-WIM and monitor: speed",
+    year::study,
+)];
 
 /// The names of the known studies.
 pub fn names() -> Vec<&'static str> {

@@ -199,6 +199,12 @@ pub struct Simulator<I: Iterator<Item = VehicleTruth>> {
     end_ns: Option<i64>,
     contacts: Vec<ContactSnapshot>,
     values: Vec<f64>,
+    /// Idle skipping ([`Simulator::skip_idle`]): idle time kept before each approach, s.
+    skip_margin_s: Option<f64>,
+    /// Simulator time minus the coupled system's clock, s (grows with every idle jump).
+    clock_offset_s: f64,
+    /// Blocks not produced because of idle jumps.
+    skipped_blocks: u64,
 }
 
 impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
@@ -252,7 +258,88 @@ impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
             end_ns: None,
             contacts: Vec::new(),
             values: vec![0.0; site.channels.len()],
+            skip_margin_s: None,
+            clock_offset_s: 0.0,
+            skipped_blocks: 0,
         })
+    }
+
+    /// Skip idle time: whenever the bridge is empty and at rest and no vehicle is on the
+    /// approach, jump the clock (in whole blocks) to `margin_s` before the next vehicle's approach
+    /// starts (or to `until_ns`), instead of simulating every idle second. The blocks stay
+    /// contiguous in `seq` (a consumer sees one stream whose block times jump while the bridge
+    /// is idle), the temperature reading due at the jump is emitted, the intermediate ones are
+    /// not. What is not reproduced: the sensor noise of the skipped blocks (the noise stream is
+    /// not advanced over a jump, so the noise after it differs from a non-skipping run of the
+    /// same seed) and the offset drift's evolution over the skipped time (it continues from where
+    /// it was). Vehicles, their dynamics and the bridge response are the same.
+    pub fn skip_idle(mut self, margin_s: f64) -> Self {
+        self.skip_margin_s = Some(if margin_s.is_finite() {
+            margin_s.max(0.0)
+        } else {
+            0.0
+        });
+        self
+    }
+
+    /// Use a separate seed for the sensor noise (white noise and drift) only; the environment
+    /// and everything else keep the constructor's seed. Lets runs that split one simulation into
+    /// pieces give each piece its own noise over the same weather.
+    pub fn with_noise_seed(mut self, seed: u64) -> Self {
+        self.noise = SensorNoise::new(&self.site, seed);
+        self
+    }
+
+    /// Blocks skipped by idle jumps so far.
+    pub fn skipped_blocks(&self) -> u64 {
+        self.skipped_blocks
+    }
+
+    /// With idle skipping on and the bridge idle and empty, move the clock forward.
+    fn jump_idle(&mut self) {
+        let Some(margin) = self.skip_margin_s else {
+            return;
+        };
+        if !self.system.bridge_idle()
+            || !self.system.vehicles.is_empty()
+            || !self.pending.is_empty()
+        {
+            return;
+        }
+        let fs = f64::from(self.site.sample_rate_hz);
+        let n = self.site.block_samples as u64;
+        let end_s = self
+            .end_ns
+            .map(|e| (e - self.start_ns) as f64 / NS_PER_S as f64);
+        let next_admit_s = self.traffic.peek().map(|t| {
+            (t.arrival_ns - self.start_ns) as f64 / NS_PER_S as f64
+                - self.site.simulator.road.approach_m / t.speed_mps.max(1e-3)
+        });
+        let target_s = match (next_admit_s, end_s) {
+            (Some(a), Some(e)) => (a - margin).min(e),
+            (Some(a), None) => a - margin,
+            (None, Some(e)) => e,
+            (None, None) => return,
+        };
+        let block = self.next_sample / n;
+        let target_block = (target_s * fs / n as f64).floor();
+        if !(target_block > block as f64) {
+            return;
+        }
+        let target_block = target_block as u64;
+        let jump = (target_block - block) * n;
+        self.clock_offset_s += jump as f64 / fs;
+        self.next_sample += jump;
+        self.skipped_blocks += target_block - block;
+        // The temperature reading due at or before the new block start (if not yet emitted).
+        let new_start_ns = self.start_ns
+            + (self.next_sample as i128 * NS_PER_S as i128 / i128::from(self.site.sample_rate_hz))
+                as i64;
+        let step = TEMPERATURE_INTERVAL_S * NS_PER_S;
+        let due = self.start_ns + (new_start_ns - self.start_ns).div_euclid(step) * step;
+        if due > self.next_temp_ns {
+            self.next_temp_ns = due;
+        }
     }
 
     /// Stop after the block that reaches `end_ns` (ns since epoch). Without it the stream is
@@ -338,6 +425,7 @@ impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
     }
 
     fn make_block(&mut self) -> Result<Block, VbiError> {
+        self.jump_idle();
         let n = self.site.block_samples;
         let fs = self.site.sample_rate_hz;
         let k0 = self.next_sample;
@@ -386,8 +474,13 @@ impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
                 let (_, s) = self.stiffness_changes.pop_front().expect("front");
                 self.system.set_stiffness_factor(s);
             }
+            let t_sys = t - self.clock_offset_s;
             if self.system.bridge_idle()
-                && self.system.vehicles.iter().all(|v| v.x_front_m(t) < 0.0)
+                && self
+                    .system
+                    .vehicles
+                    .iter()
+                    .all(|v| v.x_front_m(t_sys) < 0.0)
             {
                 self.values.iter_mut().for_each(|v| *v = 0.0);
             } else {

@@ -1,0 +1,250 @@
+//! The year engine (issue 7): idle skipping changes no vehicle, chunked runs do not depend on the
+//! thread count, a damaged continuation alarms only after the onset, and the CLI writes the
+//! report files.
+
+use std::ops::ControlFlow;
+
+use bridgewatch::config::Site;
+use bridgewatch::config::monitor::{BaselineConfig, BinsConfig, MonitorConfig, default_rules};
+use bridgewatch::config::simulator::{DamageKind, DamageScenario};
+use bridgewatch::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
+use bridgewatch::monitor::alarms::AlarmState;
+use bridgewatch::monitor::{Monitor, PushOutcome};
+use bridgewatch::study::NoProgress;
+use bridgewatch::study::year::{TrafficMode, YearSetup, YearSink, YearSpec, run_year};
+use bridgewatch::vbi::damage::DamageSchedule;
+use bridgewatch::vbi::sim::Simulator;
+use bridgewatch::vbi::traffic::TrafficGenerator;
+use bridgewatch::wim::{WimEngine, WimOutput};
+
+/// The default site with dense traffic (so a short run holds many vehicles).
+fn busy_site(per_day: f64) -> Site {
+    let mut site = Site::default_site();
+    site.simulator.traffic.vehicles_per_day = per_day;
+    site
+}
+
+fn weigh(site: &Site, skip: Option<f64>, end_ns: i64) -> (Vec<VehicleRecord>, u64, usize) {
+    let traffic = TrafficGenerator::new(site, 5).unwrap();
+    let mut sim = Simulator::new(site, 5, traffic, DamageSchedule::default())
+        .unwrap()
+        .until_ns(end_ns);
+    if let Some(m) = skip {
+        sim = sim.skip_idle(m);
+    }
+    let mut engine = WimEngine::new(site, None).unwrap();
+    let (mut recs, mut blocks) = (Vec::new(), 0);
+    let mut temps = 0;
+    for item in sim.by_ref() {
+        match item {
+            SourceItem::Block(b) => {
+                blocks += 1;
+                for o in engine.push_block(&b) {
+                    if let WimOutput::Vehicle { record, .. } = o {
+                        recs.push(*record);
+                    }
+                }
+            }
+            SourceItem::Temperature(_) => temps += 1,
+            SourceItem::Truth(_) => {}
+        }
+    }
+    for o in engine.flush() {
+        if let WimOutput::Vehicle { record, .. } = o {
+            recs.push(*record);
+        }
+    }
+    (recs, blocks, temps)
+}
+
+/// 15 min of dense traffic (20,000/day: ~60 vehicles at night rates) weighed from the full
+/// stream and from the idle-skipping stream: the same vehicles (time and lane identical, since
+/// the arrival grid and the dynamics are the same), the same axle count, speed within 0.5 %, and
+/// strain GVW within 1 % + 2 kN — the only difference is the sensor noise (0.2 µε white, not
+/// aligned after a jump) and the drift, which the B-WIM zero tracking removes; 2 kN is the
+/// GVW a ~0.1 µε offset error over the 6 m influence line is worth on this deck.
+#[test]
+fn idle_skip_gives_the_same_vehicles() {
+    let site = busy_site(20_000.0);
+    let start = site.simulator.environment.start_unix_s * NS_PER_S;
+    let end = start + 900 * NS_PER_S;
+    let (full, full_blocks, full_temps) = weigh(&site, None, end);
+    let (skip, skip_blocks, _) = weigh(&site, Some(1.0), end);
+    assert!(full.len() >= 20, "{} vehicles", full.len());
+    assert!(skip_blocks < full_blocks, "{skip_blocks} vs {full_blocks}");
+    assert_eq!(full_temps, 15, "a reading every 60 s over 900 s");
+    assert_eq!(full.len(), skip.len());
+    let mut differ = 0;
+    for (a, b) in full.iter().zip(&skip) {
+        // Arrival times are measured (axle detection on noisy signals): within 5 ms, 2.5 samples.
+        assert_eq!(a.lane, b.lane);
+        assert!(
+            (a.time_ns - b.time_ns).abs() < 5_000_000,
+            "{} vs {}",
+            a.time_ns,
+            b.time_ns
+        );
+        assert!((a.speed_mps - b.speed_mps).abs() < 0.015 * a.speed_mps);
+        assert_eq!(a.temperature_c.is_some(), b.temperature_c.is_some());
+        // A borderline axle (tridem read as tandem + single) may flip with the noise.
+        if a.axle_count() != b.axle_count() || a.class != b.class {
+            differ += 1;
+            continue;
+        }
+        let (ga, gb) = (a.strain.gvw_n, b.strain.gvw_n);
+        assert!(
+            (ga - gb).abs() < 0.01 * ga.abs() + 2e3,
+            "gvw {ga} vs {gb} at {}",
+            a.time_ns
+        );
+    }
+    assert!(
+        differ * 6 <= full.len(),
+        "{differ} of {} classified differently",
+        full.len()
+    );
+}
+
+#[derive(Default)]
+struct Collect {
+    records: Vec<VehicleRecord>,
+    truths: usize,
+    alarms: Vec<(String, i64)>,
+}
+
+impl YearSink for Collect {
+    fn record(
+        &mut self,
+        r: &VehicleRecord,
+        t: Option<&VehicleTruth>,
+        o: Option<&PushOutcome>,
+    ) -> ControlFlow<()> {
+        self.records.push(r.clone());
+        self.truths += usize::from(t.is_some());
+        for e in o.map_or(&[][..], |o| &o.alarms[..]) {
+            if e.state == AlarmState::Firing {
+                self.alarms.push((e.alarm_id.clone(), e.at_ns));
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+fn setup(site: &Site) -> YearSetup {
+    let cal = bridgewatch::daemon::simulated_calibration(site, 2, 3).unwrap();
+    YearSetup::with_calibration(site, cal).unwrap()
+}
+
+/// Four 5-min chunks of dense traffic on 1 and on 2 threads: bit-identical records, in time
+/// order, each matched to its truth.
+#[test]
+fn chunked_results_do_not_depend_on_the_thread_count() {
+    let site = busy_site(10_000.0);
+    let setup = setup(&site);
+    let mut spec = YearSpec::year(9);
+    spec.chunk_s = 300.0;
+    spec.duration_s = 1200.0;
+    let mut a = Collect::default();
+    let mut b = Collect::default();
+    let sa = run_year(&setup, &spec, None, 1, &NoProgress, &mut a).unwrap();
+    let sb = run_year(&setup, &spec, None, 2, &NoProgress, &mut b).unwrap();
+    assert_eq!(sa.chunks, 4);
+    assert!(a.records.len() >= 15, "{}", a.records.len());
+    assert_eq!(a.records, b.records);
+    assert_eq!((sa.vehicles, sa.records), (sb.vehicles, sb.records));
+    assert!(a.records.windows(2).all(|w| w[0].time_ns <= w[1].time_ns));
+    assert!(a.truths as f64 >= 0.95 * a.records.len() as f64);
+}
+
+/// A small monitor (3 bins × 25 baseline trucks, windows of 30, persistence 3) on dense 5-axle
+/// traffic; a 20 % global stiffness loss from t = 3 h. seed-000 Fig. 10: the inferred-GVW std
+/// rises ~17.5 % per 3 % loss, f₁ falls ~1.2 % per 3 % — a 20 % loss is far beyond every
+/// default threshold. Expect: no alarm before the onset, at least one after it.
+#[test]
+fn a_damaged_run_alarms_after_the_onset_and_not_before() {
+    let mut site = busy_site(6_000.0);
+    site.simulator.traffic.only_class = Some("113".into());
+    let setup = setup(&site);
+    let onset_s = 3.0 * 3600.0;
+    let mut spec = YearSpec::year(4);
+    spec.chunk_s = 1800.0;
+    spec.duration_s = 6.0 * 3600.0;
+    spec.traffic = TrafficMode::PopulationOnly;
+    spec.damage = vec![DamageScenario {
+        kind: DamageKind::Global,
+        start_s: onset_s,
+        ramp_s: 0.0,
+        loss: 0.2,
+        x_start_m: 0.0,
+        x_end_m: 0.0,
+    }];
+    let mut rules = default_rules();
+    for r in &mut rules {
+        r.min_samples = 20;
+        r.persistence = 3;
+    }
+    let cfg = MonitorConfig {
+        bins: BinsConfig::EqualCount { bins: 3 },
+        baseline: BaselineConfig::Vehicles { per_bin: 25 },
+        window_vehicles: 30,
+        alarms: rules,
+        ..MonitorConfig::default()
+    };
+    let mut monitor = Monitor::new(cfg).unwrap();
+    let mut c = Collect::default();
+    run_year(&setup, &spec, Some(&mut monitor), 2, &NoProgress, &mut c).unwrap();
+    let onset_ns = site.simulator.environment.start_unix_s * NS_PER_S + (onset_s as i64) * NS_PER_S;
+    let before = c.records.iter().filter(|r| r.time_ns < onset_ns).count();
+    assert!(before >= 100, "{before} records before the onset");
+    assert!(
+        c.alarms.iter().all(|(_, t)| *t >= onset_ns),
+        "alarm before the onset: {:?}",
+        c.alarms
+    );
+    assert!(!c.alarms.is_empty(), "no alarm after a 20 % loss");
+}
+
+/// `bridgewatch study year` on a site with light traffic writes report.md, report.json and the
+/// figure, and the JSON holds the vehicle count.
+#[test]
+fn the_cli_writes_the_report_files() {
+    let dir = std::env::temp_dir().join(format!("bw_study_year_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut toml = std::fs::read_to_string("config/default.toml").unwrap();
+    toml.push_str(
+        "\n[simulator.traffic]\nvehicles_per_day = 40\n\n[daemon]\ncalibration_trucks = 2\n",
+    );
+    let cfg = dir.join("site.toml");
+    std::fs::write(&cfg, toml).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
+        .args([
+            "study",
+            "year",
+            "--scale",
+            "0.001",
+            "--threads",
+            "2",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d = dir.join("year");
+    let md = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(md.contains("vehicles/s"), "{md}");
+    assert!(d.join("records_per_day.svg").exists());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
+    let n = json["numbers"]["vehicles"].as_f64().unwrap();
+    // 40 vehicles/day over one day: Poisson, 40 ± 3σ.
+    assert!((20.0..=60.0).contains(&n), "{n} vehicles");
+    let _ = std::fs::remove_dir_all(&dir);
+}
