@@ -7,7 +7,9 @@
 //! disk and tests assert on its numbers. Studies may use both cores (scoped threads); results do
 //! not depend on the number of threads.
 
+pub mod detection;
 pub mod report;
+pub mod temperature;
 pub mod year;
 
 use crate::config::Site;
@@ -87,11 +89,23 @@ impl Progress for NoProgress {
 type StudyFn = fn(&Site, &StudyOptions, &dyn Progress) -> Result<Report, StudyError>;
 
 /// Every study: name, one-line description, function.
-const STUDIES: &[(&str, &str, StudyFn)] = &[(
-    "year",
-    "a healthy year of full default-site traffic through simulator, B-WIM and monitor: speed",
-    year::study,
-)];
+const STUDIES: &[(&str, &str, StudyFn)] = &[
+    (
+        "year",
+        "a healthy year of full default-site traffic through simulator, B-WIM and monitor: speed",
+        year::study,
+    ),
+    (
+        "temperature",
+        "seed-000 Figs. 16-18: std of the steer-axle weight against deck temperature over a year",
+        temperature::study,
+    ),
+    (
+        "detection",
+        "false alarms in a healthy year and days to alarm after a 1/2/3/5 % loss, per rule",
+        detection::study,
+    ),
+];
 
 /// The names of the known studies.
 pub fn names() -> Vec<&'static str> {
