@@ -226,9 +226,10 @@ mod tests {
         let reg: Vec<(f64, f64)> = b.iter().map(|x| (x.0, x.1)).collect();
         let r = std_temperature_regression(&reg).unwrap();
         assert!((r.fit.r_squared - 1.0).abs() < 1e-9, "{r:?}");
-        // slope 40 N/°C · √(4/3); mean std = √(4/3) · 4000 · (1 + 0.01 (22.65 − 20)).
-        let mean_t = b.iter().map(|x| x.0).sum::<f64>() / 6.0;
-        let expect = 0.01 / (1.0 + 0.01 * (mean_t - 20.0));
+        // Bin mean temperatures are t + 0.15; slope 40 N/°C · √(4/3); mean std =
+        // √(4/3) · 4000 · (1 + 0.01 (22.5 − 20)) (mean of t = 10…35 is 22.5): 0.01 / 1.025.
+        assert!((b[0].0 - 10.15).abs() < 1e-12, "{b:?}");
+        let expect = 0.01 / 1.025;
         assert!((r.relative_slope_per_c - expect).abs() < 1e-9);
     }
 }
