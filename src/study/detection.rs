@@ -219,6 +219,60 @@ pub fn run_detection(
     Ok(out)
 }
 
+/// The season probe: learn the monitors on the first `baseline_days` (winter at the default
+/// site), then continue the *healthy* bridge from `summer_day` for `days`: firing transitions per
+/// candidate and rule. Shows what a baseline that saw one season does in another, for the cost
+/// of `baseline_days + days` instead of a year.
+pub fn season_probe(
+    setup: &YearSetup,
+    candidates: &[Candidate],
+    seed: u64,
+    (baseline_days, summer_day, days): (u64, u64, u64),
+    workers: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<BTreeMap<String, usize>>, StudyError> {
+    let monitors = candidates
+        .iter()
+        .map(|c| Monitor::new(c.config.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut fan = Fan::new(monitors);
+    fan.snapshot_chunk = baseline_days.checked_sub(1);
+    let mut spec = YearSpec::year(seed);
+    spec.duration_s = baseline_days as f64 * 86400.0;
+    spec.traffic = TrafficMode::PopulationOnly;
+    run_year(setup, &spec, None, workers, progress, &mut fan)?;
+    let states = fan
+        .states
+        .take()
+        .ok_or_else(|| StudyError::Other("no monitor state after the baseline".into()))?;
+    let monitors = candidates
+        .iter()
+        .zip(&states)
+        .map(|(c, st)| Monitor::from_state(c.config.clone(), st.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut fan2 = Fan::new(monitors);
+    let mut spec = YearSpec::year(seed);
+    spec.start_s = summer_day as f64 * 86400.0;
+    spec.duration_s = (summer_day + days) as f64 * 86400.0;
+    spec.traffic = TrafficMode::PopulationOnly;
+    run_year(setup, &spec, None, workers, progress, &mut fan2)?;
+    Ok(candidates
+        .iter()
+        .enumerate()
+        .map(|(ci, c)| {
+            c.config
+                .alarms
+                .iter()
+                .map(|r| {
+                    let n = fan.firing[ci].get(&r.name).map_or(0, Vec::len)
+                        + fan2.firing[ci].get(&r.name).map_or(0, Vec::len);
+                    (r.name.clone(), n)
+                })
+                .collect()
+        })
+        .collect())
+}
+
 /// The candidate configurations the study compares: the defaults as shipped, and the site's own
 /// `[monitor]` section when it differs from them.
 pub fn candidates(site: &Site) -> Vec<Candidate> {
@@ -290,6 +344,15 @@ pub fn study(
     let setup = YearSetup::new(site)?;
     let cands = candidates(site);
     let started = std::time::Instant::now();
+    let probe_plan = (12, 182, 14);
+    let probe = season_probe(
+        &setup,
+        &cands,
+        opts.seed,
+        probe_plan,
+        opts.workers(),
+        progress,
+    )?;
     let res = run_detection(&setup, &cands, plan, opts.seed, opts.workers(), progress)?;
     let mut r = Report::new(
         "detection",
@@ -404,6 +467,38 @@ pub fn study(
         ));
         fig = fig.with(Series::new(c.name.clone(), SeriesStyle::LinePoints, pts));
     }
+    let mut pmd = format!(
+        "Healthy bridge; monitors learnt on days 0–{} (January, ≈ 6–15 °C deck), then run on days \
+         {}–{} (July, ≈ 35–44 °C). Firing transitions per rule:\n\n| candidate | {} |\n|---|{}\n",
+        probe_plan.0,
+        probe_plan.1,
+        probe_plan.1 + probe_plan.2,
+        cands[0]
+            .config
+            .alarms
+            .iter()
+            .map(|r| r.name.clone())
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(cands[0].config.alarms.len())
+    );
+    for (c, p) in cands.iter().zip(&probe) {
+        pmd.push_str(&format!(
+            "| {} | {} |\n",
+            c.name,
+            c.config
+                .alarms
+                .iter()
+                .map(|r| p.get(&r.name).copied().unwrap_or(0).to_string())
+                .collect::<Vec<_>>()
+                .join(" | ")
+        ));
+        r.number(
+            &format!("{}.season_probe.false_alarms", c.name),
+            p.values().sum::<usize>(),
+        );
+    }
+    r.section("Season probe: a winter baseline in summer", pmd);
     r.number("wall_s", started.elapsed().as_secs_f64());
     r.section(
         "Result",
