@@ -248,3 +248,19 @@ fn the_cli_writes_the_report_files() {
     assert!((20.0..=60.0).contains(&n), "{n} vehicles");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Not a check (minutes of simulation): prints the season probe of `study detection` for the
+/// default monitor and the alternatives — `cargo test --release --test study_year -- --ignored
+/// --nocapture season_probe`.
+#[test]
+#[ignore]
+fn season_probe_report() {
+    use bridgewatch::study::detection::{candidates, season_probe};
+    let site = Site::default_site();
+    let setup = YearSetup::new(&site).unwrap();
+    let cands = candidates(&site);
+    let p = season_probe(&setup, &cands, 1, (12, 182, 14), 2, &NoProgress).unwrap();
+    for (c, f) in cands.iter().zip(&p) {
+        eprintln!("PROBE {}: {f:?}", c.name);
+    }
+}

@@ -166,6 +166,15 @@ impl BinsConfig {
         }
     }
 
+    /// Fixed 2 °C bins from 4 to 46 °C with open ends: the default (tuned by the detection
+    /// study; covers the default site's deck range of ≈ 6–44 °C).
+    pub fn seasonal_fixed() -> Self {
+        BinsConfig::Fixed {
+            edges_c: (0..=21).map(|i| 4.0 + 2.0 * f64::from(i)).collect(),
+            open_ends: true,
+        }
+    }
+
     /// Number of bins.
     pub fn count(&self) -> usize {
         match self {
@@ -315,9 +324,13 @@ impl Default for MonitorConfig {
             population: PopulationFilter::seed000_field(),
             frequency_population: PopulationFilter::any_single(),
             population_by_statistic: BTreeMap::new(),
-            bins: BinsConfig::default(),
-            baseline: BaselineConfig::default(),
-            window_vehicles: 300,
+            // Tuned by `bridgewatch study detection` (docs/studies.md): 2 °C fixed bins over the
+            // deck's whole annual range compensate the temperature within ±1 °C; equal-count
+            // bins learnt from the first (winter) weeks put every summer record into one
+            // open-ended bin and raised false alarms in a healthy July.
+            bins: BinsConfig::seasonal_fixed(),
+            baseline: BaselineConfig::Vehicles { per_bin: 300 },
+            window_vehicles: 200,
             histogram_bars: 32,
             snapshot_every: 10,
             alarms: default_rules(),
@@ -336,8 +349,8 @@ pub fn default_rules() -> Vec<AlarmRule> {
         threshold,
         clear_threshold: Some(clear),
         direction,
-        min_samples: 200,
-        persistence: 20,
+        min_samples: 150,
+        persistence: 10,
         persistence_s: None,
         max_p_value: Some(0.001),
         severity: "warning".into(),

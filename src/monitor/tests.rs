@@ -153,8 +153,20 @@ fn fixed_edges_count_out_of_range() {
 /// is exact for this seed and the reasoning says it holds for most.
 #[test]
 fn std_growth_of_20_percent_fires_the_std_ratio_alarm_and_nothing_before() {
+    // The reasoning above is for six equal-count bins, 500-vehicle baselines, 300-vehicle
+    // windows, min n 200 and persistence 20 — the defaults before the detection study moved
+    // them (docs/studies.md); pinned here so the numbers in the comments stay true.
+    let mut alarms = crate::config::monitor::default_rules();
+    for r in &mut alarms {
+        r.min_samples = 200;
+        r.persistence = 20;
+    }
     let c = MonitorConfig {
         snapshot_every: 0,
+        bins: crate::config::monitor::BinsConfig::EqualCount { bins: 6 },
+        baseline: crate::config::monitor::BaselineConfig::Vehicles { per_bin: 500 },
+        window_vehicles: 300,
+        alarms,
         ..MonitorConfig::default()
     };
     let mut m = Monitor::new(c).unwrap();

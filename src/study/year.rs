@@ -112,7 +112,8 @@ pub struct YearStats {
     pub rejected: u64,
     /// Records the monitor accepted.
     pub accepted: u64,
-    /// Blocks produced and blocks skipped by idle jumps.
+    /// Blocks produced, and blocks skipped by idle jumps (including each chunk's jump from the
+    /// simulation start to its first vehicle).
     pub blocks: u64,
     pub skipped_blocks: u64,
     /// Chunks finished and delivered.
@@ -583,7 +584,10 @@ pub fn study(
     for (rule, n) in &sink.firing {
         r.number(&format!("alarms_fired.{rule}"), n);
     }
-    let skipped = st.skipped_blocks as f64 / (st.blocks + st.skipped_blocks).max(1) as f64;
+    // Share of the simulated span not produced as blocks (`skipped_blocks` also counts each
+    // chunk's initial jump from the simulation start to its own first vehicle).
+    let block_s = site.block_samples as f64 / f64::from(site.sample_rate_hz);
+    let skipped = 1.0 - st.blocks as f64 * block_s / st.simulated_s.max(1e-9);
     r.section(
         "Result",
         format!(
