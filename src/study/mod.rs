@@ -9,9 +9,12 @@
 
 pub mod bias;
 pub mod chain;
+pub mod detection;
 pub mod feasibility;
 pub mod report;
 pub mod stiffness;
+pub mod temperature;
+pub mod year;
 
 use crate::config::Site;
 
@@ -105,6 +108,21 @@ const STUDIES: &[(&str, &str, StudyFn)] = &[
         "stiffness",
         "seed-000 Fig. 10: std of acceleration B-WIM GVW and f1 against stiffness loss 0-10 %",
         stiffness::run,
+    ),
+    (
+        "year",
+        "a healthy year of full default-site traffic through simulator, B-WIM and monitor: speed",
+        year::study,
+    ),
+    (
+        "temperature",
+        "seed-000 Figs. 16-18: std of the steer-axle weight against deck temperature over a year",
+        temperature::study,
+    ),
+    (
+        "detection",
+        "false alarms in a healthy year and days to alarm after a 1/2/3/5 % loss, per rule",
+        detection::study,
     ),
 ];
 
