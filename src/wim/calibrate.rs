@@ -271,6 +271,17 @@ fn line(g: &GridParams, ordinates: Vec<f64>) -> InfluenceLine {
     }
 }
 
+/// A pass's acceleration response per unit v², the quantity the acceleration line is fitted to
+/// (the engine resamples it by x = v·t and scales it back by v²).
+fn acceleration_per_v2(p: &TruckPass) -> Vec<f64> {
+    let v2 = p.record.speed_mps.powi(2);
+    p.signals
+        .acceleration
+        .iter()
+        .map(|x| f64::from(*x) / v2)
+        .collect()
+}
+
 /// Calibrate one line from `passes`; `response(pass)` gives the signal to fit.
 pub fn calibrate_line(
     passes: &[TruckPass],
@@ -446,19 +457,7 @@ pub fn calibrate(
             .map(|a| a.channel);
         let acceleration =
             if acc_channel.is_some() && passes.iter().all(|p| !p.signals.acceleration.is_empty()) {
-                Some(calibrate_line(
-                    &passes,
-                    |p| {
-                        let v2 = p.record.speed_mps.powi(2);
-                        p.signals
-                            .acceleration
-                            .iter()
-                            .map(|x| f64::from(*x) / v2)
-                            .collect()
-                    },
-                    &g,
-                    method,
-                )?)
+                Some(calibrate_line(&passes, acceleration_per_v2, &g, method)?)
             } else {
                 None
             };
@@ -470,19 +469,7 @@ pub fn calibrate(
             by_speed.sort_by(|a, b| a.record.speed_mps.total_cmp(&b.record.speed_mps));
             for band in speed_bands(by_speed.len(), site.wim.accel_band_trucks) {
                 let trucks = &by_speed[band];
-                let line = calibrate_line(
-                    trucks,
-                    |p| {
-                        let v2 = p.record.speed_mps.powi(2);
-                        p.signals
-                            .acceleration
-                            .iter()
-                            .map(|x| f64::from(*x) / v2)
-                            .collect()
-                    },
-                    &g,
-                    method,
-                )?;
+                let line = calibrate_line(trucks, acceleration_per_v2, &g, method)?;
                 let v: Vec<f64> = trucks.iter().map(|p| p.record.speed_mps).collect();
                 acceleration_bands.push(SpeedBandLine {
                     speed_mps: v.iter().sum::<f64>() / v.len() as f64,

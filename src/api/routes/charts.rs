@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::api::error::ApiError;
 use crate::api::extract::{ApiQuery, time_range};
-use crate::api::routes::vehicles::check_limit;
+use crate::api::routes::vehicles::{RangeParams, check_limit};
 use crate::api::state::AppState;
 use crate::config::monitor::Statistic;
 use crate::monitor::indicators::count_into;
@@ -262,18 +262,6 @@ pub async fn histogram(
     }))
 }
 
-/// Query of `GET /vehicles/frequencies`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FrequencyParams {
-    #[serde(alias = "from_ns")]
-    pub from: Option<String>,
-    #[serde(alias = "to_ns")]
-    pub to: Option<String>,
-    /// Newest vehicles read (default 2,000, at most 20,000).
-    pub limit: Option<u32>,
-}
-
 /// The monitor's first-frequency indicator of one bin, for drawing over the scatter.
 #[derive(Debug, Serialize)]
 pub struct FrequencyBin {
@@ -301,10 +289,11 @@ pub struct Frequencies {
 }
 
 /// `GET /api/v1/vehicles/frequencies`: the first natural frequency of each vehicle's free
-/// vibration against deck temperature, its line fit, and the monitor's per-bin means.
+/// vibration against deck temperature, its line fit, and the monitor's per-bin means. `limit`:
+/// the newest vehicles read (default 2,000, at most 20,000).
 pub async fn frequencies(
     State(st): State<AppState>,
-    ApiQuery(p): ApiQuery<FrequencyParams>,
+    ApiQuery(p): ApiQuery<RangeParams>,
 ) -> Result<Json<Frequencies>, ApiError> {
     let (from_ns, to_ns) = time_range(p.from.as_deref(), p.to.as_deref())?;
     let limit = check_limit(p.limit, 2_000, 20_000)? as usize;
