@@ -1064,6 +1064,7 @@ fn snapshot(at_ns: i64) -> IndicatorSnapshot {
         baseline_frozen: frozen,
         std_ratio: Some(1.5),
         variance_test: None,
+        robust_variance_test: None,
         mean_shift_sigma: Some(1.0 / 6.0),
         relative_mean_shift: Some(0.01),
         mean_test: None,

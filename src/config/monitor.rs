@@ -237,6 +237,18 @@ pub enum Direction {
     Below,
 }
 
+/// Which significance test gives a `std_ratio` rule its p-value (`max_p_value` gate).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VarianceTestKind {
+    /// Layard's kurtosis-robust large-sample test (the default): the acceleration-B-WIM weights
+    /// are heavy-tailed, and on such data the F-test's p-values are far too small.
+    #[default]
+    Robust,
+    /// The classical F-test (exact for normal data only).
+    F,
+}
+
 /// One alarm rule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -267,6 +279,9 @@ pub struct AlarmRule {
     /// Also require the indicator's p-value to be at most this (None: no significance gate).
     #[serde(default)]
     pub max_p_value: Option<f64>,
+    /// The test behind a `std_ratio` rule's p-value (ignored by the other kinds).
+    #[serde(default)]
+    pub variance_test: VarianceTestKind,
     #[serde(default = "warning")]
     pub severity: String,
     #[serde(default)]
@@ -350,9 +365,13 @@ pub fn default_rules() -> Vec<AlarmRule> {
         clear_threshold: Some(clear),
         direction,
         min_samples: 150,
-        persistence: 10,
+        // One whole window (200 vehicles of the bin) of consecutive breaches: the alarm needs
+        // two disjoint windows on the bad side, not one unlucky window scanned record by record
+        // (the healthy year of `study detection` raised false alarms with 10).
+        persistence: 200,
         persistence_s: None,
         max_p_value: Some(0.001),
+        variance_test: VarianceTestKind::Robust,
         severity: "warning".into(),
         labels: BTreeMap::new(),
         annotations: BTreeMap::new(),

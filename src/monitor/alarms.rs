@@ -247,6 +247,7 @@ mod tests {
             persistence: 3,
             persistence_s: None,
             max_p_value: None,
+            variance_test: Default::default(),
             severity: "critical".into(),
             labels: BTreeMap::new(),
             annotations: BTreeMap::new(),

@@ -1,10 +1,14 @@
 //! The damage indicators of one (statistic, bin): the current window against the frozen baseline
-//! of the same bin (std ratio with its F-test, mean shift with Welch's t), and the fit of std
+//! of the same bin (std ratio with its F-test and Layard's kurtosis-robust test, mean shift with
+//! Welch's t), and the fit of std
 //! against bin temperature over all bins (seed-000 Figs. 10a, 17, 18).
 
 use serde::{Deserialize, Serialize};
 
-use super::stats::{LineFit, MeanTest, Summary, VarianceTest, fit_line, mean_test, variance_test};
+use super::stats::{
+    LineFit, MeanTest, RobustVarianceTest, Summary, VarianceTest, fit_line, mean_test,
+    robust_variance_test, variance_test,
+};
 
 /// A histogram for the dashboard: `edges` has one more entry than each count vector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -69,6 +73,10 @@ pub struct BinIndicators {
     /// s_cur / s_base.
     pub std_ratio: Option<f64>,
     pub variance_test: Option<VarianceTest>,
+    /// Layard's kurtosis-robust test of the same ratio (what the std-ratio alarm rules gate on by
+    /// default); absent from snapshots written before it existed.
+    #[serde(default)]
+    pub robust_variance_test: Option<RobustVarianceTest>,
     /// (m_cur − m_base) / s_base.
     pub mean_shift_sigma: Option<f64>,
     /// (m_cur − m_base) / m_base.
@@ -88,6 +96,7 @@ impl BinIndicators {
         baseline: Summary,
         baseline_t: Option<f64>,
         frozen: bool,
+        fourth_moments: (f64, Option<f64>),
         histogram: Option<Histogram>,
         with_ci: bool,
     ) -> Self {
@@ -109,6 +118,11 @@ impl BinIndicators {
             std_ratio,
             variance_test: if comparable {
                 variance_test(&current, &baseline, with_ci)
+            } else {
+                None
+            },
+            robust_variance_test: if comparable {
+                robust_variance_test(&current, fourth_moments.0, &baseline, fourth_moments.1)
             } else {
                 None
             },

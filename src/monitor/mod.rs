@@ -25,7 +25,9 @@ pub use indicators::{BinIndicators, Histogram, TemperatureRegression};
 pub use population::RejectReason;
 pub use stats::{RollingWindow, Summary, Welford};
 
-use crate::config::monitor::{BaselineConfig, BinsConfig, IndicatorKind, MonitorConfig, Statistic};
+use crate::config::monitor::{
+    BaselineConfig, BinsConfig, IndicatorKind, MonitorConfig, Statistic, VarianceTestKind,
+};
 use crate::model::{NS_PER_S, VehicleRecord};
 
 /// Errors of the monitor room.
@@ -52,6 +54,10 @@ pub struct Baseline {
     /// The values, kept until the freeze to build the baseline histogram.
     pub values: Vec<f64>,
     pub frozen: bool,
+    /// Σ (x − mean)⁴ of the frozen baseline, for the kurtosis-robust variance test (`None` in
+    /// states saved before it was kept, or before the freeze).
+    #[serde(default)]
+    pub m4: Option<f64>,
     pub histogram_edges: Option<Vec<f64>>,
     pub histogram_counts: Vec<u64>,
     pub histogram_under_over: [u64; 2],
@@ -64,6 +70,7 @@ impl Baseline {
             temp_sum_c: 0.0,
             values: Vec::new(),
             frozen: false,
+            m4: None,
             histogram_edges: None,
             histogram_counts: Vec::new(),
             histogram_under_over: [0, 0],
@@ -83,6 +90,7 @@ impl Baseline {
         self.frozen = true;
         // Exact two-pass statistics for the frozen reference.
         self.acc = Welford::from_values(self.values.iter());
+        self.m4 = Some(stats::central_m4(self.values.iter(), self.acc.mean));
         if let Some(edges) = indicators::histogram_edges(&self.acc.summary(), bars) {
             let (c, u, o) = indicators::count_into(&edges, self.values.iter());
             self.histogram_edges = Some(edges);
@@ -489,6 +497,8 @@ impl Monitor {
         let bins = self.state.bins.as_ref()?;
         let b = self.state.statistics[si].bins.get(bin)?;
         let base = b.baseline.acc.summary();
+        let cur = b.current.summary();
+        let cur_m4 = stats::central_m4(b.current.values(), cur.mean);
         let hist = if histogram {
             b.baseline.histogram_edges.as_ref().map(|edges| {
                 let (c, u, o) = indicators::count_into(edges, b.current.values());
@@ -506,11 +516,12 @@ impl Monitor {
         Some(BinIndicators::compute(
             bin,
             bins.bounds(bin),
-            b.current.summary(),
+            cur,
             b.current.mean_temperature_c(),
             base,
             b.baseline.mean_temperature_c(),
             b.baseline.frozen,
+            (cur_m4, b.baseline.m4),
             hist,
             histogram,
         ))
@@ -581,13 +592,21 @@ impl Monitor {
                 let Some(ind) = ind.as_ref() else { continue };
                 let enough = ind.current.n >= rule.min_samples;
                 let (value, p_value) = match rule.kind {
-                    IndicatorKind::StdRatio => (
-                        ind.std_ratio,
-                        ind.variance_test.map(|v| match rule.direction {
-                            crate::config::monitor::Direction::Above => v.p_increase,
-                            crate::config::monitor::Direction::Below => 1.0 - v.p_increase,
-                        }),
-                    ),
+                    IndicatorKind::StdRatio => {
+                        let p_increase = match rule.variance_test {
+                            VarianceTestKind::Robust => {
+                                ind.robust_variance_test.map(|v| v.p_increase)
+                            }
+                            VarianceTestKind::F => ind.variance_test.map(|v| v.p_increase),
+                        };
+                        (
+                            ind.std_ratio,
+                            p_increase.map(|p| match rule.direction {
+                                crate::config::monitor::Direction::Above => p,
+                                crate::config::monitor::Direction::Below => 1.0 - p,
+                            }),
+                        )
+                    }
                     IndicatorKind::MeanShift => {
                         (ind.mean_shift_sigma, ind.mean_test.map(|m| m.p_two_sided))
                     }

@@ -200,6 +200,74 @@ pub fn variance_test(cur: &Summary, base: &Summary, with_ci: bool) -> Option<Var
     })
 }
 
+/// Σ (x − mean)⁴ over `values`: the fourth-moment sum the kurtosis-robust variance test pools.
+pub fn central_m4<'a>(values: impl Iterator<Item = &'a f64>, mean: f64) -> f64 {
+    values.map(|x| (x - mean).powi(4)).sum()
+}
+
+/// A kurtosis-robust test of an increase of variance: the F-test with its degrees of freedom
+/// scaled down by the pooled kurtosis (Box & Andersen 1955, "Permutation theory in the
+/// derivation of robust criteria and the study of departures from assumption", JRSS B 17:1–34),
+/// with the kurtosis pooled as in Layard's test (Layard 1973, "Robust large-sample tests for
+/// homogeneity of variances", JASA 68:195–198).
+///
+/// The F-test assumes normal data: its p-value comes from Var(ln s²) ≈ 2/(n − 1), but for a
+/// distribution with excess kurtosis γ₂ the variance is ≈ (2 + γ₂)/(n − 1) (Box 1953), so on
+/// heavy-tailed data — one gross outlier in a 200-vehicle window is enough — the F-test's
+/// p-values are far too small. Here γ̂ = N Σ₄ / (Σ₂)² − 3 is pooled over both samples, each
+/// about its own mean (N = n_cur + n_base; Σ₂, Σ₄ the summed 2nd and 4th central-moment sums),
+/// τ̂² = max(2, 2 + (1 − 2/N) γ̂), and the p-value is the F distribution's upper tail at
+/// F = s²_cur/s²_base with both degrees of freedom multiplied by k = 2/τ̂² ≤ 1. For light or
+/// normal tails k = 1 and the test *is* the F-test (a light-tailed estimate never makes it less
+/// conservative: a window's kurtosis is too noisy to trust in that direction); for heavy tails
+/// the test widens as Var(ln s²) does. `z` is Layard's large-sample statistic
+/// ln F / √(τ̂² (1/(n_cur − 1) + 1/(n_base − 1))), reported for reference.
+///
+/// `cur_m4` / `base_m4` are the samples' Σ (x − mean)⁴ ([`central_m4`]); a baseline without
+/// one (a state saved before the fourth moment was kept) pools the current window alone.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RobustVarianceTest {
+    /// Pooled excess kurtosis γ̂.
+    pub pooled_excess_kurtosis: f64,
+    /// The degrees-of-freedom factor k = 2/τ̂² (1 for normal or light tails).
+    pub dof_factor: f64,
+    /// Layard's z statistic.
+    pub z: f64,
+    /// One-sided p-value of an increase.
+    pub p_increase: f64,
+}
+
+/// The kurtosis-robust test of `cur` against `base` (see [`RobustVarianceTest`]); needs n ≥ 2
+/// on both sides and positive variances.
+pub fn robust_variance_test(
+    cur: &Summary,
+    cur_m4: f64,
+    base: &Summary,
+    base_m4: Option<f64>,
+) -> Option<RobustVarianceTest> {
+    if cur.n < 2 || base.n < 2 || !(base.std > 0.0) || !(cur.std > 0.0) || !cur_m4.is_finite() {
+        return None;
+    }
+    let (nc, nb) = (cur.n as f64, base.n as f64);
+    let m2c = cur.std * cur.std * (nc - 1.0);
+    let m2b = base.std * base.std * (nb - 1.0);
+    let (n, s2, s4) = match base_m4.filter(|m| m.is_finite()) {
+        Some(m4b) => (nc + nb, m2c + m2b, cur_m4 + m4b),
+        None => (nc, m2c, cur_m4),
+    };
+    let gamma = n * s4 / (s2 * s2) - 3.0;
+    let tau2 = (2.0 + (1.0 - 2.0 / n) * gamma).max(2.0);
+    let k = 2.0 / tau2;
+    let f = (cur.std / base.std).powi(2);
+    let (d1, d2) = (nc - 1.0, nb - 1.0);
+    Some(RobustVarianceTest {
+        pooled_excess_kurtosis: gamma,
+        dof_factor: k,
+        z: f.ln() / (tau2 * (1.0 / d1 + 1.0 / d2)).sqrt(),
+        p_increase: f_sf(f, k * d1, k * d2),
+    })
+}
+
 /// Welch's t-test of the difference of two means.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MeanTest {
@@ -412,6 +480,130 @@ mod tests {
         let ci = t.std_ratio_ci95.unwrap();
         assert!((ci[0] - r / 3.717f64.sqrt()).abs() < 1e-3);
         assert!((ci[1] - r * 3.717f64.sqrt()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn robust_variance_test_by_hand() {
+        // cur = {−3, 0, 0, 0, 3}: mean 0, Σ₂ = 18, Σ₄ = 162, s² = 4.5; base = {−1, 0, 1}: Σ₂ = 2,
+        // Σ₄ = 2, s² = 1. Pooled over N = 8: γ̂ = 8·164/20² − 3 = 0.28; τ̂² = 2 + (1 − 2/8)·0.28 =
+        // 2.21, k = 2/2.21; z = ln 4.5 / √(2.21·(1/4 + 1/2)) = 1.504077/1.287439 = 1.168271;
+        // p = P(F(4k, 2k) ≥ 4.5) = 0.2078163 (mpmath betainc, 30 digits; the plain F-test's
+        // P(F(4, 2) ≥ 4.5) is 0.19).
+        let cur = Summary {
+            n: 5,
+            mean: 0.0,
+            std: 4.5f64.sqrt(),
+        };
+        let base = Summary {
+            n: 3,
+            mean: 0.0,
+            std: 1.0,
+        };
+        let m4c = central_m4([-3.0, 0.0, 0.0, 0.0, 3.0].iter(), 0.0);
+        assert_eq!(m4c, 162.0);
+        let t = robust_variance_test(&cur, m4c, &base, Some(2.0)).unwrap();
+        assert!((t.pooled_excess_kurtosis - 0.28).abs() < 1e-12);
+        assert!((t.dof_factor - 2.0 / 2.21).abs() < 1e-12);
+        assert!((t.z - 1.168271).abs() < 1e-6, "{}", t.z);
+        assert!((t.p_increase - 0.2078163).abs() < 1e-6, "{}", t.p_increase);
+        // Light tails leave the F-test as it is: cur = {−2, 0, 2} against the same base pools
+        // γ̂ = 6·34/10² − 3 = −0.96, k = 1, and P(F(2, 2) ≥ 4) = 1/(1 + 4) = 0.2 exactly.
+        let cur = Summary {
+            n: 3,
+            mean: 0.0,
+            std: 2.0,
+        };
+        let m4c = central_m4([-2.0, 0.0, 2.0].iter(), 0.0);
+        let t = robust_variance_test(&cur, m4c, &base, Some(2.0)).unwrap();
+        assert!((t.pooled_excess_kurtosis + 0.96).abs() < 1e-12);
+        assert_eq!(t.dof_factor, 1.0);
+        assert!((t.p_increase - 0.2).abs() < 1e-12, "{}", t.p_increase);
+        // Without a baseline fourth moment the window alone: N = 5, γ̂ = 5·162/18² − 3 = −0.5.
+        let cur = Summary {
+            n: 5,
+            mean: 0.0,
+            std: 4.5f64.sqrt(),
+        };
+        let t = robust_variance_test(&cur, 162.0, &base, None).unwrap();
+        assert!((t.pooled_excess_kurtosis + 0.5).abs() < 1e-12);
+        assert_eq!(t.dof_factor, 1.0);
+    }
+
+    /// Fraction of `reps` pairs (n_cur, n_base) of equal-variance samples drawn by `draw` that
+    /// each test calls an increase at level `alpha`: (F-test, robust test).
+    fn false_positive_rates(
+        draw: &mut dyn FnMut() -> f64,
+        reps: usize,
+        (nc, nb): (usize, usize),
+        alpha: f64,
+    ) -> (f64, f64) {
+        let (mut f_hits, mut r_hits) = (0, 0);
+        for _ in 0..reps {
+            let c: Vec<f64> = (0..nc).map(|_| draw()).collect();
+            let b: Vec<f64> = (0..nb).map(|_| draw()).collect();
+            let (wc, wb) = (
+                Welford::from_values(c.iter()),
+                Welford::from_values(b.iter()),
+            );
+            let (sc, sb) = (wc.summary(), wb.summary());
+            if variance_test(&sc, &sb, false).unwrap().p_increase <= alpha {
+                f_hits += 1;
+            }
+            let r = robust_variance_test(
+                &sc,
+                central_m4(c.iter(), sc.mean),
+                &sb,
+                Some(central_m4(b.iter(), sb.mean)),
+            )
+            .unwrap();
+            if r.p_increase <= alpha {
+                r_hits += 1;
+            }
+        }
+        (f_hits as f64 / reps as f64, r_hits as f64 / reps as f64)
+    }
+
+    #[test]
+    fn robust_variance_test_holds_its_level_on_heavy_tails() {
+        // Equal variances, the monitor's window sizes (200 current, 300 baseline), one-sided
+        // α = 1 %, 4000 replicates (binomial s.e. of a 1 % rate: 0.16 pp).
+        let mut rng = StdRng::seed_from_u64(11);
+        let mut normal = move || {
+            // Box–Muller.
+            let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        // Normal data: both tests near the nominal 1 %.
+        let (f, r) = false_positive_rates(&mut normal, 4000, (200, 300), 0.01);
+        eprintln!("normal data, α = 1 %: F-test {f:.4}, robust {r:.4}");
+        assert!((0.004..0.018).contains(&f), "F-test on normal data: {f}");
+        assert!(
+            (0.004..0.018).contains(&r),
+            "robust test on normal data: {r}"
+        );
+        // Contaminated normal, 95 % N(0, 1) + 5 % N(0, 3²): kurtosis 3·(0.95 + 0.05·81)/
+        // (0.95 + 0.05·9)² = 7.653, excess γ₂ = 4.65. Box (1953): Var(ln s²) is (2 + γ₂)/2 =
+        // 3.33 times the normal one, so the F-test's 2.326σ critical value sits at
+        // 2.326/√3.33 = 1.27σ of the true spread: an actual level near 10 %. Layard's test
+        // estimates γ₂ and stays near 1 % (small-sample kurtosis estimates are biased low, so
+        // somewhat above).
+        let mut rng = StdRng::seed_from_u64(12);
+        let mut contaminated = move || {
+            let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+            let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            if rng.random::<f64>() < 0.05 {
+                3.0 * z
+            } else {
+                z
+            }
+        };
+        let (f, r) = false_positive_rates(&mut contaminated, 4000, (200, 300), 0.01);
+        eprintln!("contaminated normal, α = 1 %: F-test {f:.4}, robust {r:.4}");
+        assert!(
+            f > 0.06,
+            "the F-test should be far above its level here: {f}"
+        );
+        assert!(r < 0.025, "the robust test should stay near 1 %: {r}");
     }
 
     #[test]

@@ -278,6 +278,7 @@ fn restore_mid_run_gives_the_same_snapshots_and_alarms() {
         persistence: 1,
         persistence_s: None,
         max_p_value: None,
+        variance_test: Default::default(),
         severity: "info".into(),
         labels: Default::default(),
         annotations: Default::default(),

@@ -9,7 +9,7 @@
 //! configurations is free). At the onset chunk each monitor's state is cloned; each damaged
 //! continuation replays the same traffic seed (same chunks, same noise seeds) from the onset with
 //! the loss in effect, from the cloned monitors, until every rule of every configuration has
-//! fired or the cap (120 days at scale 1).
+//! fired or the cap (30 days at scale 1, the goal).
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
@@ -122,14 +122,14 @@ pub struct DetectionPlan {
 }
 
 impl DetectionPlan {
-    /// Scale 1: 3 seeds, a 365-day year, onset at day 182, cap 120 days.
+    /// Scale 1: 3 seeds, a 365-day year, onset at day 182, cap 30 days (the goal).
     pub fn scaled(opts: &StudyOptions) -> Self {
         let year_days = opts.scaled(365, 30) as u64;
         Self {
             seeds: opts.scaled(3, 1),
             year_days,
             onset_day: year_days / 2,
-            cap_days: (opts.scaled(120, 10) as u64).min(year_days),
+            cap_days: (opts.scaled(30, 10) as u64).min(year_days),
         }
     }
 }
@@ -290,41 +290,41 @@ pub fn candidates(site: &Site) -> Vec<Candidate> {
     c
 }
 
-/// Alternatives evaluated next to the defaults (what the tuning looked at).
+/// Alternatives evaluated next to the defaults (what the tuning looked at). Each differs from
+/// the shipped defaults in the alarm rules only (same bins, baselines and windows):
+///
+/// - `previous_defaults`: the session-3 rules — std ratios gated by the F-test, persistence 10;
+/// - `robust_persistence_10`: the robust test with persistence 10 (isolates the persistence);
+/// - `threshold_1_25`: persistence 10, the std-ratio thresholds raised to 1.25 (clear 1.12);
+/// - `p_1e-5`: persistence 10, every rule gated at p ≤ 1e-5 instead of 1e-3.
 pub fn extra_candidates() -> Vec<Candidate> {
-    use crate::config::monitor::{BaselineConfig, BinsConfig};
-    let fixed = |lo: f64, hi: f64, step: f64| BinsConfig::Fixed {
-        edges_c: {
-            let n = ((hi - lo) / step).round() as usize;
-            (0..=n).map(|i| lo + step * i as f64).collect()
-        },
-        open_ends: true,
+    use crate::config::monitor::VarianceTestKind;
+    let with = |name: &str, f: &dyn Fn(&mut crate::config::monitor::AlarmRule)| {
+        let mut config = MonitorConfig::default();
+        config.alarms.iter_mut().for_each(f);
+        Candidate {
+            name: name.into(),
+            config,
+        }
     };
-    let mut out = Vec::new();
-    let a = MonitorConfig {
-        bins: fixed(5.0, 45.0, 5.0),
-        baseline: BaselineConfig::Vehicles { per_bin: 500 },
-        ..MonitorConfig::default()
-    };
-    out.push(Candidate {
-        name: "fixed_5c_bins".into(),
-        config: a,
-    });
-    let mut b = MonitorConfig {
-        bins: fixed(4.0, 46.0, 2.0),
-        baseline: BaselineConfig::Vehicles { per_bin: 300 },
-        window_vehicles: 200,
-        ..MonitorConfig::default()
-    };
-    for r in &mut b.alarms {
-        r.min_samples = 150;
-        r.persistence = 10;
-    }
-    out.push(Candidate {
-        name: "fixed_2c_bins_w200".into(),
-        config: b,
-    });
-    out
+    vec![
+        with("previous_defaults", &|r| {
+            r.persistence = 10;
+            r.variance_test = VarianceTestKind::F;
+        }),
+        with("robust_persistence_10", &|r| r.persistence = 10),
+        with("threshold_1_25", &|r| {
+            r.persistence = 10;
+            if r.kind == crate::config::monitor::IndicatorKind::StdRatio {
+                r.threshold = 1.25;
+                r.clear_threshold = Some(1.12);
+            }
+        }),
+        with("p_1e-5", &|r| {
+            r.persistence = 10;
+            r.max_p_value = Some(1e-5);
+        }),
+    ]
 }
 
 fn fmt_delays(v: &[Option<f64>]) -> String {
