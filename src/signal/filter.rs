@@ -35,38 +35,64 @@ fn prefix_sums(x: &[f64]) -> Vec<f64> {
 ///
 /// `len = 1` returns the input. Errors on `len = 0`, an empty or a non-finite input.
 pub fn moving_average(x: &[f64], len: usize) -> Result<Vec<f64>> {
+    check_window(len)?;
+    check_len("moving_average", x, 1)?;
+    check_finite(x)?;
+    let p = prefix_sums(x);
+    let ma = Centred::new(x.len(), len);
+    Ok((0..x.len()).map(|i| ma.at(x, &p, i)).collect())
+}
+
+fn check_window(len: usize) -> Result<()> {
     if len == 0 {
         return Err(SignalError::InvalidParameter {
             name: "len",
             reason: "moving-average length must be at least 1".into(),
         });
     }
-    check_len("moving_average", x, 1)?;
-    check_finite(x)?;
-    let n = x.len();
-    let p = prefix_sums(x);
-    let h = len / 2;
-    let even = len.is_multiple_of(2);
-    let out = (0..n)
-        .map(|i| {
-            let hi = h.min(i).min(n - 1 - i);
-            let sum = p[i + hi + 1] - p[i - hi];
-            if even && hi == h {
-                // Full-width even window: half weights on the two end samples.
-                (sum - 0.5 * (x[i - h] + x[i + h])) / len as f64
-            } else {
-                sum / (2 * hi + 1) as f64
-            }
-        })
-        .collect();
-    Ok(out)
+    Ok(())
+}
+
+/// One centred moving average of span `len` over `n` samples, read from prefix sums.
+#[derive(Clone, Copy)]
+struct Centred {
+    n: usize,
+    h: usize,
+    len: usize,
+    even: bool,
+}
+
+impl Centred {
+    fn new(n: usize, len: usize) -> Self {
+        Self {
+            n,
+            h: len / 2,
+            len,
+            even: len.is_multiple_of(2),
+        }
+    }
+
+    /// The average at sample `i` of `x` (prefix sums `p`), by the rules of [`moving_average`].
+    #[inline]
+    fn at(&self, x: &[f64], p: &[f64], i: usize) -> f64 {
+        let h = self.h;
+        let hi = h.min(i).min(self.n - 1 - i);
+        let sum = p[i + hi + 1] - p[i - hi];
+        if self.even && hi == h {
+            // Full-width even window: half weights on the two end samples.
+            (sum - 0.5 * (x[i - h] + x[i + h])) / self.len as f64
+        } else {
+            sum / (2 * hi + 1) as f64
+        }
+    }
 }
 
 /// Difference of two centred moving averages, `MA_short(x) − MA_long(x)`.
 ///
 /// This is the FAD axle detector's band-pass: the long average follows the slow quasi-static
 /// strain of the whole vehicle, the short one keeps each axle's local bump, so their difference
-/// peaks at every axle. Requires `1 ≤ short < long`.
+/// peaks at every axle. Requires `1 ≤ short < long`. Both averages are read from one set of
+/// prefix sums (the same numbers as two [`moving_average`] calls, in one pass).
 pub fn moving_average_difference(x: &[f64], short: usize, long: usize) -> Result<Vec<f64>> {
     if short == 0 || short >= long {
         return Err(SignalError::InvalidParameter {
@@ -74,9 +100,13 @@ pub fn moving_average_difference(x: &[f64], short: usize, long: usize) -> Result
             reason: format!("need 1 <= short < long, got short = {short}, long = {long}"),
         });
     }
-    let s = moving_average(x, short)?;
-    let l = moving_average(x, long)?;
-    Ok(s.iter().zip(&l).map(|(a, b)| a - b).collect())
+    check_len("moving_average", x, 1)?;
+    check_finite(x)?;
+    let p = prefix_sums(x);
+    let (s, l) = (Centred::new(x.len(), short), Centred::new(x.len(), long));
+    Ok((0..x.len())
+        .map(|i| s.at(x, &p, i) - l.at(x, &p, i))
+        .collect())
 }
 
 /// Causal exponential smoothing `y_i = y_{i−1} + α (x_i − y_{i−1})`, started at `y_0 = x_0`.
@@ -140,19 +170,41 @@ pub fn second_difference(x: &[f64], fs_hz: f64) -> Result<Vec<f64>> {
 }
 
 /// Running minimum (`max = false`) or maximum over a centred window of `2h + 1` samples; the
-/// window is clipped at the ends.
+/// window is clipped at the ends. Van Herk / Gil–Werman: the input padded by `h` neutral values
+/// on each side is cut into blocks of the window's length; a window then spans the tail of one
+/// block and the head of the next, so its extreme is that of a suffix extreme and a prefix
+/// extreme — about three comparisons per sample whatever the window (the naive scan takes 2h).
 fn running_extreme(x: &[f64], h: usize, max: bool) -> Vec<f64> {
+    if max {
+        running_extreme_by(x, h, f64::NEG_INFINITY, f64::max)
+    } else {
+        running_extreme_by(x, h, f64::INFINITY, f64::min)
+    }
+}
+
+/// [`running_extreme`] with `pick` the extreme of two values and `pad` its neutral value.
+fn running_extreme_by(x: &[f64], h: usize, pad: f64, pick: impl Fn(f64, f64) -> f64) -> Vec<f64> {
     let n = x.len();
-    (0..n)
-        .map(|i| {
-            let w = &x[i.saturating_sub(h)..(i + h + 1).min(n)];
-            if max {
-                w.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-            } else {
-                w.iter().copied().fold(f64::INFINITY, f64::min)
-            }
-        })
-        .collect()
+    let w = 2 * h + 1;
+    let mut y = Vec::with_capacity(n + 2 * h);
+    y.resize(h, pad);
+    y.extend_from_slice(x);
+    y.resize(n + 2 * h, pad);
+    // prefix[j]: extreme from the start of j's block to j; suffix[j]: from j to its block's end.
+    let mut prefix = y.clone();
+    for b in prefix.chunks_mut(w) {
+        for j in 1..b.len() {
+            b[j] = pick(b[j - 1], b[j]);
+        }
+    }
+    let mut suffix = y;
+    for b in suffix.chunks_mut(w) {
+        for j in (0..b.len() - 1).rev() {
+            b[j] = pick(b[j + 1], b[j]);
+        }
+    }
+    // Output i's window is y[i ..= i + 2h].
+    (0..n).map(|i| pick(suffix[i], prefix[i + 2 * h])).collect()
 }
 
 /// Morphological white top-hat `x − opening(x)` with a flat structuring element of `len`
@@ -221,6 +273,32 @@ mod tests {
             for i in len..400 - len {
                 let expect = gain * x[i];
                 assert!((y[i] - expect).abs() < 1e-12, "len {len} i {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn running_extremes_match_a_direct_scan_of_every_window() {
+        // Reference: the definition itself, min/max of x[i−h ..= i+h] clipped to the record,
+        // scanned directly; exact equality (min and max do no arithmetic).
+        let x: Vec<f64> = (0..97)
+            .map(|i| ((i * 37 % 23) as f64 - 11.0) * (1.0 + 0.1 * (i % 5) as f64))
+            .collect();
+        for n in [1, 2, 5, 20, 97] {
+            for h in [0, 1, 3, 10, 60] {
+                let xs = &x[..n];
+                for max in [false, true] {
+                    let got = running_extreme(xs, h, max);
+                    for (i, g) in got.iter().enumerate() {
+                        let w = &xs[i.saturating_sub(h)..(i + h + 1).min(n)];
+                        let want = if max {
+                            w.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                        } else {
+                            w.iter().copied().fold(f64::INFINITY, f64::min)
+                        };
+                        assert_eq!(*g, want, "n {n} h {h} max {max} i {i}");
+                    }
+                }
             }
         }
     }

@@ -69,39 +69,52 @@ pub struct DampedSinusoid {
     pub iterations: usize,
 }
 
-/// Linear least squares for `(B, C, c)` at fixed `(σ, ω)`; returns them and the residual SS.
-fn linear_part(x: &[f64], dt: f64, sigma: f64, omega: f64) -> Option<(Vector3<f64>, f64)> {
+/// Linear least squares for `(B, C, c)` at fixed `(σ, ω)`, with `cs[i] = (cos ω t_i, sin ω t_i)`
+/// precomputed (the start grid keeps ω and varies σ); returns them and the residual SS.
+/// `decay` is scratch for `e^{−σ t_i}`.
+fn linear_part(
+    x: &[f64],
+    dt: f64,
+    sigma: f64,
+    cs: &[(f64, f64)],
+    decay: &mut Vec<f64>,
+) -> Option<(Vector3<f64>, f64)> {
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
-    for (i, &y) in x.iter().enumerate() {
+    decay.clear();
+    for (i, (&y, &(c, s))) in x.iter().zip(cs).enumerate() {
         let t = i as f64 * dt;
         let e = (-sigma * t).exp();
-        let row = Vector3::new(e * (omega * t).cos(), e * (omega * t).sin(), 1.0);
+        decay.push(e);
+        let row = Vector3::new(e * c, e * s, 1.0);
         ata += row * row.transpose();
         atb += row * y;
     }
     let coef = ata.cholesky()?.solve(&atb);
     let ss = x
         .iter()
-        .enumerate()
-        .map(|(i, &y)| {
-            let t = i as f64 * dt;
-            let e = (-sigma * t).exp();
-            let r = y - (e * (coef[0] * (omega * t).cos() + coef[1] * (omega * t).sin()) + coef[2]);
+        .zip(cs)
+        .zip(decay.iter())
+        .map(|((&y, &(c, s)), &e)| {
+            let r = y - (e * (coef[0] * c + coef[1] * s) + coef[2]);
             r * r
         })
         .sum();
     Some((coef, ss))
 }
 
-/// Residual sum of squares of the full model `p = (σ, ω, B, C, c)`.
-fn residual_ss(x: &[f64], dt: f64, p: &Vector5<f64>) -> f64 {
+/// Residual sum of squares of the full model `p = (σ, ω, B, C, c)`; `terms` receives
+/// `(e^{−σ t_i}, cos ω t_i, sin ω t_i)` for the Jacobian at `p`.
+fn residual_ss(x: &[f64], dt: f64, p: &Vector5<f64>, terms: &mut Vec<(f64, f64, f64)>) -> f64 {
+    terms.clear();
     x.iter()
         .enumerate()
         .map(|(i, &y)| {
             let t = i as f64 * dt;
             let e = (-p[0] * t).exp();
-            let r = y - (e * (p[2] * (p[1] * t).cos() + p[3] * (p[1] * t).sin()) + p[4]);
+            let (c, s) = ((p[1] * t).cos(), (p[1] * t).sin());
+            terms.push((e, c, s));
+            let r = y - (e * (p[2] * c + p[3] * s) + p[4]);
             r * r
         })
         .sum()
@@ -125,6 +138,13 @@ pub fn fit_damped_sinusoid(
         reason: "damped-sinusoid fit degenerated (no oscillation in the band?)".into(),
     };
     // Start: the best damping ratio on a log grid 1e-4 … 0.5 (and 0).
+    let cs: Vec<(f64, f64)> = (0..x.len())
+        .map(|i| {
+            let t = i as f64 * dt;
+            ((omega0 * t).cos(), (omega0 * t).sin())
+        })
+        .collect();
+    let mut decay = Vec::with_capacity(x.len());
     let mut best: Option<(f64, Vector3<f64>, f64)> = None;
     for k in 0..=40 {
         let zeta = if k == 0 {
@@ -133,7 +153,7 @@ pub fn fit_damped_sinusoid(
             1e-4 * (5000.0f64).powf((k - 1) as f64 / 39.0)
         };
         let sigma = zeta * omega0;
-        if let Some((coef, ss)) = linear_part(x, dt, sigma, omega0)
+        if let Some((coef, ss)) = linear_part(x, dt, sigma, &cs, &mut decay)
             && best.as_ref().is_none_or(|b| ss < b.2)
         {
             best = Some((sigma, coef, ss));
@@ -141,16 +161,18 @@ pub fn fit_damped_sinusoid(
     }
     let (sigma, coef, mut ss) = best.ok_or_else(degenerate)?;
     let mut p = Vector5::new(sigma, omega0, coef[0], coef[1], coef[2]);
+    // (e^{−σt}, cos ωt, sin ωt) at `p`, and at a trial point (swapped in when it is taken).
+    let mut terms = Vec::with_capacity(x.len());
+    let mut trial_terms = Vec::with_capacity(x.len());
+    residual_ss(x, dt, &p, &mut terms);
     let mut lambda = 1e-3;
     let mut iterations = 0;
     for _ in 0..params.max_iterations {
         iterations += 1;
         let mut jtj = Matrix5::zeros();
         let mut jtr = Vector5::zeros();
-        for (i, &y) in x.iter().enumerate() {
+        for (i, (&y, &(e, c, s))) in x.iter().zip(&terms).enumerate() {
             let t = i as f64 * dt;
-            let e = (-p[0] * t).exp();
-            let (c, s) = ((p[1] * t).cos(), (p[1] * t).sin());
             let osc = p[2] * c + p[3] * s;
             let r = y - (e * osc + p[4]);
             let j = Vector5::new(
@@ -176,10 +198,11 @@ pub fn fit_damped_sinusoid(
             };
             let step = chol.solve(&jtr);
             let trial = p + step;
-            let trial_ss = residual_ss(x, dt, &trial);
+            let trial_ss = residual_ss(x, dt, &trial, &mut trial_terms);
             if trial_ss.is_finite() && trial_ss < ss {
                 let rel = (ss - trial_ss) / ss.max(1e-300);
                 p = trial;
+                std::mem::swap(&mut terms, &mut trial_terms);
                 ss = trial_ss;
                 lambda = (lambda * 0.3).max(1e-12);
                 improved = rel > params.tolerance;

@@ -83,7 +83,10 @@ pub struct WimEngine {
     moses: MosesParams,
     /// Second-derivative filter of acceleration B-WIM.
     sg: Option<SavitzkyGolay>,
+    /// Per-sample lane sums of the block being walked (empty between blocks).
     scratch: Vec<f64>,
+    /// The block being walked, channel-major, invalid samples as NaN (empty between blocks).
+    block_vals: Vec<f32>,
 }
 
 impl WimEngine {
@@ -202,6 +205,7 @@ impl WimEngine {
             axle_p,
             sg: accel::differentiator(site.wim.accel_sg_window, fs),
             scratch: Vec::new(),
+            block_vals: Vec::new(),
         })
     }
 
@@ -349,22 +353,46 @@ impl WimEngine {
                 ls.noise.start(&sums);
             }
         }
-        let kinds: Vec<ChannelKind> = self.site.channels.iter().map(|c| c.kind).collect();
+        // Channel by channel: each sample checked once (an invalid one becomes NaN).
+        let mut vals = std::mem::take(&mut self.block_vals);
+        vals.clear();
+        vals.reserve(nch * n);
+        for (ci, c) in block.channels.iter().enumerate() {
+            let kind = self.site.channels[ci].kind;
+            vals.extend(
+                c.samples
+                    .iter()
+                    .zip(&c.valid)
+                    .map(|(&x, &v)| if ok(x, v, kind) { x } else { f32::NAN }),
+            );
+        }
+        // Sample by sample: the lanes' trigger sums, the triggers, and (while no lane is
+        // active) the zero levels and the idle noise. A NaN sample is an invalid one. The ring
+        // is written ahead of the walk, at most one nominal block at a time (its capacity holds
+        // two blocks beyond the longest event, so no sample an event can still need is lost).
+        let base = self.ring.next_index();
+        let chunk = self.site.block_samples.max(1);
+        let mut sums = std::mem::take(&mut self.scratch);
+        let mut written = 0;
         for i in 0..n {
-            for (ci, c) in block.channels.iter().enumerate() {
-                let x = c.samples[i];
-                self.ring.push(ci, x, ok(x, c.valid[i], kinds[ci]));
+            if i == written {
+                written = (i + chunk).min(n);
+                for ci in 0..nch {
+                    self.ring
+                        .write_ahead(ci, &vals[ci * n + i..ci * n + written]);
+                }
             }
-            let idx = self.ring.next_index();
+            let idx = base + i as u64;
             self.ring.advance();
             let mut any_active = false;
             let mut closed = Vec::new();
+            sums.clear();
             for (k, ls) in self.lanes.iter_mut().enumerate() {
                 let mut sum = 0.0;
                 for &ci in &ls.weigh_idx {
-                    let c = &block.channels[ci];
-                    if ok(c.samples[i], c.valid[i], kinds[ci]) {
-                        sum += f64::from(c.samples[i]) - self.zero.baseline(ci);
+                    let x = vals[ci * n + i];
+                    if x.is_finite() {
+                        sum += f64::from(x) - self.zero.baseline(ci);
                     }
                 }
                 let sigma = ls.noise.variance().sqrt();
@@ -377,19 +405,18 @@ impl WimEngine {
                     e => closed.push((k, e)),
                 }
                 any_active |= ls.trigger.is_active();
-                self.scratch.push(sum);
+                sums.push(sum);
             }
             if !any_active {
-                for (ci, c) in block.channels.iter().enumerate() {
-                    if ok(c.samples[i], c.valid[i], kinds[ci]) {
-                        self.zero.update(ci, f64::from(c.samples[i]));
+                for (ci, x) in vals[i..].iter().step_by(n).enumerate() {
+                    if x.is_finite() {
+                        self.zero.update(ci, f64::from(*x));
                     }
                 }
-                for (k, ls) in self.lanes.iter_mut().enumerate() {
-                    ls.noise.update(self.scratch[k]);
+                for (ls, sum) in self.lanes.iter_mut().zip(&sums) {
+                    ls.noise.update(*sum);
                 }
             }
-            self.scratch.clear();
             for (k, e) in closed {
                 match e {
                     TriggerEvent::Closed { start, end } => {
@@ -409,6 +436,11 @@ impl WimEngine {
                 }
             }
         }
+        // Kept empty between blocks (an engine clone copies no stale samples).
+        vals.clear();
+        sums.clear();
+        self.block_vals = vals;
+        self.scratch = sums;
         out
     }
 

@@ -83,15 +83,21 @@ impl LaneTrigger {
 }
 
 /// A ring of the most recent samples of every channel, addressed by global sample index.
+///
+/// One flat channel-major buffer (`data[ci·cap + slot]`); an invalid sample is stored as NaN, so
+/// there is no separate validity mask to copy or check. A whole block can be written ahead of
+/// the read position ([`Self::write_ahead`]) channel by channel, then walked sample by sample
+/// with [`Self::advance`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct SampleRing {
     cap: usize,
-    /// Next global index to be written.
+    /// Next global index to be read (every sample before it has been walked).
     next: u64,
-    /// Its slot, `next % cap` (kept so the per-sample push needs no division).
+    /// Its slot, `next % cap` (kept so the per-sample step needs no division).
     slot: usize,
-    data: Vec<Vec<f32>>,
-    valid: Vec<Vec<bool>>,
+    /// One past the highest global index written (≥ `next`).
+    written: u64,
+    data: Vec<f32>,
 }
 
 impl SampleRing {
@@ -100,8 +106,8 @@ impl SampleRing {
             cap,
             next: 0,
             slot: 0,
-            data: vec![vec![0.0; cap]; channels],
-            valid: vec![vec![false; cap]; channels],
+            written: 0,
+            data: vec![f32::NAN; cap * channels],
         }
     }
 
@@ -112,14 +118,25 @@ impl SampleRing {
 
     /// Oldest global index still held.
     pub fn oldest(&self) -> u64 {
-        self.next.saturating_sub(self.cap as u64)
+        self.written.saturating_sub(self.cap as u64)
     }
 
-    /// Append one sample of every channel.
+    /// Set channel `ci`'s sample at the read position.
     #[inline]
     pub fn push(&mut self, ci: usize, x: f32, ok: bool) {
-        self.data[ci][self.slot] = x;
-        self.valid[ci][self.slot] = ok;
+        self.data[ci * self.cap + self.slot] = if ok { x } else { f32::NAN };
+        self.written = self.written.max(self.next + 1);
+    }
+
+    /// Write channel `ci`'s next `xs.len()` samples (≤ capacity; invalid ones already NaN) from
+    /// the read position on, without advancing it.
+    pub fn write_ahead(&mut self, ci: usize, xs: &[f32]) {
+        let n = xs.len().min(self.cap);
+        let row = &mut self.data[ci * self.cap..(ci + 1) * self.cap];
+        let first = (self.cap - self.slot).min(n);
+        row[self.slot..self.slot + first].copy_from_slice(&xs[..first]);
+        row[..n - first].copy_from_slice(&xs[first..n]);
+        self.written = self.written.max(self.next + n as u64);
     }
 
     /// Advance after every channel's sample was pushed.
@@ -130,37 +147,38 @@ impl SampleRing {
         if self.slot == self.cap {
             self.slot = 0;
         }
+        self.written = self.written.max(self.next);
     }
 
     /// Samples `[start, end)` of channel `ci` (invalid ones as NaN), if still held.
     pub fn extract(&self, ci: usize, start: u64, end: u64) -> Option<Vec<f64>> {
+        let mut out = Vec::new();
+        self.extract_into(ci, start, end, &mut out).then_some(out)
+    }
+
+    /// [`Self::extract`] into `out` (cleared first); `false` when the samples are not held.
+    pub fn extract_into(&self, ci: usize, start: u64, end: u64, out: &mut Vec<f64>) -> bool {
+        out.clear();
         if start < self.oldest() || end > self.next || start >= end {
-            return None;
+            return false;
         }
         // One division for the first slot, then the (at most two) contiguous runs of the ring.
         let n = (end - start) as usize;
         let k0 = (start % self.cap as u64) as usize;
-        let (data, valid) = (&self.data[ci], &self.valid[ci]);
-        let run = |a: usize, b: usize| {
-            data[a..b]
-                .iter()
-                .zip(&valid[a..b])
-                .map(|(x, ok)| if *ok { f64::from(*x) } else { f64::NAN })
-        };
+        let row = &self.data[ci * self.cap..(ci + 1) * self.cap];
         let first = (k0 + n).min(self.cap);
-        let mut out = Vec::with_capacity(n);
-        out.extend(run(k0, first));
-        out.extend(run(0, n - (first - k0)));
-        Some(out)
+        out.reserve(n);
+        out.extend(row[k0..first].iter().map(|x| f64::from(*x)));
+        out.extend(row[..n - (first - k0)].iter().map(|x| f64::from(*x)));
+        true
     }
 
     /// Forget everything and restart at global index `next`.
     pub fn reset(&mut self, next: u64) {
         self.next = next;
+        self.written = next;
         self.slot = (next % self.cap as u64) as usize;
-        for v in &mut self.valid {
-            v.iter_mut().for_each(|b| *b = false);
-        }
+        self.data.iter_mut().for_each(|x| *x = f32::NAN);
     }
 }
 
@@ -235,5 +253,31 @@ mod tests {
         assert!(x[2].is_nan());
         assert_eq!(x[4], 17.0);
         assert!(r.extract(0, 11, 14).is_none());
+    }
+
+    #[test]
+    fn writing_ahead_across_the_wrap_reads_back_as_pushing_one_by_one() {
+        // Capacity 8, two channels: indices 0..5 pushed one by one, then 6 samples written ahead
+        // (slots 5, 6, 7, 0, 1, 2) and walked. Reference: the values written, sample for sample.
+        let mut r = SampleRing::new(2, 8);
+        for i in 0..5 {
+            r.push(0, i as f32, true);
+            r.push(1, -(i as f32), true);
+            r.advance();
+        }
+        let ahead: Vec<f32> = (5..11).map(|i| i as f32).collect();
+        r.write_ahead(0, &ahead);
+        r.write_ahead(1, &[f32::NAN; 6]);
+        // Index 2 is now overwritten (slot 2 = index 10): the oldest held index is 3.
+        assert_eq!(r.oldest(), 3);
+        assert!(r.extract(0, 4, 6).is_none(), "not walked yet");
+        for _ in 0..6 {
+            r.advance();
+        }
+        let x = r.extract(0, 3, 11).unwrap();
+        assert_eq!(x, (3..11).map(f64::from).collect::<Vec<_>>());
+        let y = r.extract(1, 3, 6).unwrap();
+        assert_eq!(y[..2], [-3.0, -4.0]);
+        assert!(y[2].is_nan());
     }
 }

@@ -275,3 +275,48 @@ fn two_vehicles_in_one_event_are_split() {
         assert!((r.time_ns - t.arrival_ns).abs() < 3_000_000);
     }
 }
+
+#[test]
+fn blocks_longer_or_shorter_than_nominal_give_the_same_records() {
+    // The engine walks samples one by one whatever the block length (the ring is written ahead
+    // one nominal block at a time), so the same stream cut into one 3 s block or into 0.5 s
+    // blocks must give exactly the records of the nominal 1 s blocks (the reference).
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let truths = [
+        testkit::artic5(0, 1, T0 + 1_300_000_000, 22.0),
+        testkit::artic5(1, 2, T0 + 2_100_000_000, 25.0),
+    ];
+    let blocks = testkit::render(&site, &p, &truths, T0, 0, 4);
+    let (reference, _) = run(&site, None, &blocks);
+    assert_eq!(reference.len(), 2);
+    let merged = {
+        let mut b = blocks[1].clone();
+        for (ci, c) in b.channels.iter_mut().enumerate() {
+            for later in &blocks[2..] {
+                c.samples.extend(&later.channels[ci].samples);
+                c.valid.extend(&later.channels[ci].valid);
+            }
+        }
+        b
+    };
+    let (long, _) = run(&site, None, &[blocks[0].clone(), merged]);
+    assert_eq!(long, reference);
+    // The first block stays whole: the zero levels start from its median.
+    let half = blocks[0].len() / 2;
+    let mut halves = vec![blocks[0].clone()];
+    for b in &blocks[1..] {
+        for k in 0..2 {
+            let mut h = b.clone();
+            h.seq = halves.len() as u64;
+            h.start_ns = b.start_ns + k as i64 * NS_PER_S / 2;
+            for c in &mut h.channels {
+                c.samples = c.samples[k * half..(k + 1) * half].to_vec();
+                c.valid = c.valid[k * half..(k + 1) * half].to_vec();
+            }
+            halves.push(h);
+        }
+    }
+    let (short, _) = run(&site, None, &halves);
+    assert_eq!(short, reference);
+}
