@@ -80,34 +80,45 @@ impl Seg {
     fn end(&self) -> isize {
         self.start + self.v.len() as isize
     }
+    /// Zeros on `lo..hi`.
+    fn zeros(lo: isize, hi: isize) -> Self {
+        Self {
+            start: lo,
+            v: vec![0.0; (hi - lo).max(0) as usize],
+        }
+    }
     fn dot(&self, o: &Seg) -> f64 {
         let a = self.start.max(o.start);
         let b = self.end().min(o.end());
-        (a..b)
-            .map(|i| self.v[(i - self.start) as usize] * o.v[(i - o.start) as usize])
-            .sum()
+        if b <= a {
+            return 0.0;
+        }
+        let x = &self.v[(a - self.start) as usize..(b - self.start) as usize];
+        let y = &o.v[(a - o.start) as usize..(b - o.start) as usize];
+        x.iter().zip(y).map(|(p, q)| p * q).sum()
     }
-    /// `self += k·o` over `o`'s range (grows `self`).
+    /// `self += k·o`; `o`'s range must lie inside `self`'s.
     fn add(&mut self, k: f64, o: &Seg) {
         if o.v.is_empty() {
             return;
         }
-        if self.v.is_empty() {
-            self.start = o.start;
-            self.v = o.v.iter().map(|x| k * x).collect();
-            return;
+        let off = (o.start - self.start) as usize;
+        for (a, x) in self.v[off..off + o.v.len()].iter_mut().zip(&o.v) {
+            *a += k * x;
         }
-        let a = self.start.min(o.start);
-        let b = self.end().max(o.end());
-        if a < self.start || b > self.end() {
-            let mut v = vec![0.0; (b - a) as usize];
-            v[(self.start - a) as usize..(self.end() - a) as usize].copy_from_slice(&self.v);
-            self.v = v;
-            self.start = a;
-        }
-        for (i, x) in o.v.iter().enumerate() {
-            self.v[(o.start - self.start) as usize + i] += k * x;
-        }
+    }
+    /// `k1·s1 + k2·s2` on the union of their ranges.
+    fn combine(k1: f64, s1: &Seg, k2: f64, s2: &Seg) -> Seg {
+        let parts = [s1, s2].into_iter().filter(|s| !s.v.is_empty());
+        let lo = parts.clone().map(|s| s.start).min();
+        let hi = parts.map(|s| s.end()).max();
+        let (Some(lo), Some(hi)) = (lo, hi) else {
+            return Seg::default();
+        };
+        let mut out = Seg::zeros(lo, hi);
+        out.add(k1, s1);
+        out.add(k2, s2);
+        out
     }
 }
 
@@ -121,36 +132,44 @@ fn kernel(t: f64, sigma: f64, p: &FadFitParams, lo: isize, hi: isize) -> [Seg; 3
     if mb < ma {
         return Default::default();
     }
-    // Gaussian and its derivatives on ma..=mb, with prefix sums.
-    let n = (mb - ma + 1) as usize;
-    let s2 = sigma * sigma;
-    let mut pre = [vec![0.0; n + 1], vec![0.0; n + 1], vec![0.0; n + 1]];
-    for k in 0..n {
-        let u = (ma + k as isize) as f64 - t;
-        let g = (-0.5 * u * u / s2).exp();
-        pre[0][k + 1] = pre[0][k] + g;
-        pre[1][k + 1] = pre[1][k] - u / s2 * g;
-        pre[2][k + 1] = pre[2][k] + u * u / (s2 * sigma) * g;
-    }
     let a = (ma - hl).max(lo);
     let b = (mb + hl + 1).min(hi);
     if b <= a {
         return Default::default();
     }
-    let wsum = |q: &[f64], i: isize, h: isize| {
-        let x = (i - h).max(ma);
-        let y = (i + h).min(mb);
-        if y < x {
-            0.0
-        } else {
-            q[(y - ma + 1) as usize] - q[(x - ma) as usize]
+    // Gaussian and its derivatives on ma..=mb, as prefix sums q[k] = Σ_{m<ma+k}, held constant
+    // beyond both ends (q = 0 before ma, the total after mb) over the reach of the long window,
+    // so a window sum clipped to ma..=mb is one difference, without branches.
+    let n = (mb - ma + 1) as usize;
+    let pad = 2 * hl as usize + 1;
+    let len = n + 1 + 2 * pad;
+    let s2 = sigma * sigma;
+    let mut pre = [vec![0.0; len], vec![0.0; len], vec![0.0; len]];
+    let mut acc = [0.0; 3];
+    for k in 0..n {
+        let u = (ma + k as isize) as f64 - t;
+        let g = (-0.5 * u * u / s2).exp();
+        acc[0] += g;
+        acc[1] -= u / s2 * g;
+        acc[2] += u * u / (s2 * sigma) * g;
+        for (q, v) in pre.iter_mut().zip(acc) {
+            q[pad + k + 1] = v;
         }
-    };
+    }
+    for (q, v) in pre.iter_mut().zip(acc) {
+        q[pad + n + 1..].iter_mut().for_each(|x| *x = v);
+    }
+    // Window sum over i−h ..= i+h: q(i+h+1) − q(i−h), with q(k) at pre[k − ma + pad].
+    let at = |i: isize| (i - ma + pad as isize) as usize;
     let (ws, wl) = ((2 * hs + 1) as f64, (2 * hl + 1) as f64);
     pre.map(|q| Seg {
         start: a,
         v: (a..b)
-            .map(|i| wsum(&q, i, hs) / ws - wsum(&q, i, hl) / wl)
+            .map(|i| {
+                let short = q[at(i + hs + 1)] - q[at(i - hs)];
+                let long = q[at(i + hl + 1)] - q[at(i - hl)];
+                short / ws - long / wl
+            })
             .collect(),
     })
 }
@@ -180,47 +199,42 @@ pub fn fit(z: &[f64], t1: &[f64], lag: f64, sigma0: f64, p: &FadFitParams) -> Op
     let (il, is) = (na, na + 1);
     let ia = |j: usize| na + 2 + j;
     let ib = |j: usize| 2 * na + 2 + j;
-    // Columns, model and residual cost at parameters `x`.
-    let eval = |x: &[f64]| -> (Vec<Seg>, f64, Vec<f64>) {
+    // Columns, model and residual cost at parameters `x`. The columns shared by all axles
+    // (L, σ) and the model span the fitted window; each axle's own columns their kernels.
+    let eval = |x: &[f64]| -> (Vec<Seg>, f64, Seg) {
         let (lag, sigma) = (x[il], x[is]);
         let mut cols = vec![Seg::default(); np];
-        let mut model = Seg::default();
+        cols[il] = Seg::zeros(lo, hi);
+        cols[is] = Seg::zeros(lo, hi);
+        let mut model = Seg::zeros(lo, hi);
         for j in 0..na {
             let (a, b) = (x[ia(j)], x[ib(j)]);
             let [h1, d1, s1] = kernel(x[j], sigma, p, lo, hi);
             let [h2, d2, s2] = kernel(x[j] + lag, sigma, p, lo, hi);
             model.add(a, &h1);
             model.add(-b, &h2);
-            cols[j].add(-a, &d1);
-            cols[j].add(b, &d2);
+            cols[j] = Seg::combine(-a, &d1, b, &d2);
             cols[il].add(b, &d2);
             cols[is].add(a, &s1);
             cols[is].add(-b, &s2);
             cols[ia(j)] = h1;
-            cols[ib(j)].add(-1.0, &h2);
+            cols[ib(j)] = Seg {
+                start: h2.start,
+                v: h2.v.iter().map(|v| -v).collect(),
+            };
         }
-        let r: Vec<f64> = (lo..hi)
-            .map(|i| {
-                let m = if i >= model.start && i < model.end() {
-                    model.v[(i - model.start) as usize]
-                } else {
-                    0.0
-                };
-                z[i as usize] - m
-            })
-            .collect();
-        let cost = r.iter().map(|v| v * v).sum();
+        let mut r = model;
+        for (m, zi) in r.v.iter_mut().zip(&z[lo as usize..hi as usize]) {
+            *m = zi - *m;
+        }
+        let cost = r.v.iter().map(|v| v * v).sum();
         (cols, cost, r)
     };
-    let normal = |cols: &[Seg], r: &[f64]| -> (DMatrix<f64>, DVector<f64>) {
-        let rs = Seg {
-            start: lo,
-            v: r.to_vec(),
-        };
+    let normal = |cols: &[Seg], rs: &Seg| -> (DMatrix<f64>, DVector<f64>) {
         let mut n = DMatrix::zeros(np, np);
         let mut g = DVector::zeros(np);
         for a in 0..np {
-            g[a] = cols[a].dot(&rs);
+            g[a] = cols[a].dot(rs);
             for b in a..np {
                 let v = cols[a].dot(&cols[b]);
                 n[(a, b)] = v;
@@ -243,11 +257,12 @@ pub fn fit(z: &[f64], t1: &[f64], lag: f64, sigma0: f64, p: &FadFitParams) -> Op
         let lin: Vec<usize> = (na + 2..np).collect();
         let mut n = DMatrix::zeros(lin.len(), lin.len());
         let mut g = DVector::zeros(lin.len());
+        let zs = Seg {
+            start: lo,
+            v: z[lo as usize..hi as usize].to_vec(),
+        };
         for (a, &ca) in lin.iter().enumerate() {
-            g[a] = cols[ca].dot(&Seg {
-                start: lo,
-                v: z[lo as usize..hi as usize].to_vec(),
-            });
+            g[a] = cols[ca].dot(&zs);
             for (b, &cb) in lin.iter().enumerate() {
                 n[(a, b)] = cols[ca].dot(&cols[cb]);
             }
