@@ -102,11 +102,26 @@ pub fn moving_average_difference(x: &[f64], short: usize, long: usize) -> Result
     }
     check_len("moving_average", x, 1)?;
     check_finite(x)?;
+    let n = x.len();
     let p = prefix_sums(x);
-    let (s, l) = (Centred::new(x.len(), short), Centred::new(x.len(), long));
-    Ok((0..x.len())
-        .map(|i| s.at(x, &p, i) - l.at(x, &p, i))
-        .collect())
+    let (s, l) = (Centred::new(n, short), Centred::new(n, long));
+    let mut out: Vec<f64> = Vec::with_capacity(n);
+    // Where both windows fit whole and are odd (the detector's case), each average is one
+    // prefix-sum difference over its length — the same numbers as `Centred::at`, without its
+    // clipping; the ends (and even windows) take the general rule.
+    let (lo, hi) = if s.even || l.even || n <= 2 * l.h {
+        (n, n)
+    } else {
+        (l.h, n - l.h)
+    };
+    out.extend((0..lo).map(|i| s.at(x, &p, i) - l.at(x, &p, i)));
+    let (hs, hl) = (s.h, l.h);
+    let (ws, wl) = (short as f64, long as f64);
+    out.extend(
+        (lo..hi).map(|i| (p[i + hs + 1] - p[i - hs]) / ws - (p[i + hl + 1] - p[i - hl]) / wl),
+    );
+    out.extend((hi.max(lo)..n).map(|i| s.at(x, &p, i) - l.at(x, &p, i)));
+    Ok(out)
 }
 
 /// Causal exponential smoothing `y_i = y_{i−1} + α (x_i − y_{i−1})`, started at `y_0 = x_0`.

@@ -161,16 +161,14 @@ impl SavitzkyGolay {
         };
         let centre = &self.weights[h];
         let mut y = Vec::with_capacity(n);
-        for i in 0..n {
-            let v = if i < h {
-                dot(&self.weights[i], 0)
-            } else if i + h >= n {
-                dot(&self.weights[i + w - n], n - w)
-            } else {
-                dot(centre, i - h)
-            };
-            y.push(v);
-        }
+        // First h samples from the first window's fit, the interior from the centred window
+        // (one per full window of x), the last h from the last window's fit.
+        y.extend((0..h).map(|i| dot(&self.weights[i], 0)));
+        y.extend(
+            x.windows(w)
+                .map(|win| centre.iter().zip(win).map(|(a, b)| a * b).sum::<f64>()),
+        );
+        y.extend((n - h..n).map(|i| dot(&self.weights[i + w - n], n - w)));
         Ok(y)
     }
 }

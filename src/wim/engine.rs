@@ -64,6 +64,38 @@ struct LaneState {
     last_event: Option<(u64, u64)>,
 }
 
+/// One lane's samples of an event, zero levels removed (invalid samples as 0, with their count
+/// per channel), and the detector's band-pass of its FAD pair: extracted once per event for the
+/// cross-talk check and the weighing.
+struct LaneSamples {
+    weigh: Vec<(Vec<f64>, usize)>,
+    fad: [(Vec<f64>, usize); 2],
+    /// [`axles::filtered`] of the two FAD signals.
+    filtered: [Vec<f64>; 2],
+}
+
+impl LaneSamples {
+    /// (highest band-passed FAD value, largest |weighing sum|): how strong and how local the
+    /// lane's response is.
+    fn response_peaks(&self) -> (f64, f64) {
+        let mut sum: Vec<f64> = Vec::new();
+        for (x, _) in &self.weigh {
+            if sum.is_empty() {
+                sum = x.clone();
+            } else {
+                sum.iter_mut().zip(x).for_each(|(a, b)| *a += b);
+            }
+        }
+        let peak_sum = sum.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let top = self
+            .filtered
+            .iter()
+            .flatten()
+            .fold(0.0f64, |m, v| m.max(*v));
+        (top, peak_sum)
+    }
+}
+
 /// The B-WIM engine for one site.
 #[derive(Debug, Clone)]
 pub struct WimEngine {
@@ -486,11 +518,17 @@ impl WimEngine {
         // weaker relative to that sum (FAD peaks are local: a wheel right over the gauge). An
         // event showing both is the other lane's echo and is dropped (not a reject).
         let mut other_busy = false;
-        let own = self.response_peaks(k, start, end);
+        let samples = self.lane_samples(k, start, end);
+        let own = samples
+            .as_ref()
+            .map_or((0.0, 0.0), LaneSamples::response_peaks);
         let locality = |(fad, sum): (f64, f64)| if sum > 0.0 { fad / sum } else { 0.0 };
         let mut others = Vec::new();
         for &j in &overlapping {
-            let theirs = self.response_peaks(j, start, end);
+            let theirs = self
+                .lane_samples(j, start, end)
+                .as_ref()
+                .map_or((0.0, 0.0), LaneSamples::response_peaks);
             others.push((self.lanes[j].lane.id, theirs.1 / own.1.max(1e-300)));
             let echo_of = |a: (f64, f64), b: (f64, f64)| {
                 a.1 < self.cfg.cross_talk_ratio * b.1 && locality(a) < locality(b)
@@ -508,7 +546,11 @@ impl WimEngine {
             }
         }
         self.lanes[k].last_event = Some((start, end));
-        match self.weigh(k, start, end, other_busy) {
+        let weighed = match samples {
+            Some(samples) => self.weigh(k, start, end, other_busy, samples),
+            None => Err(("lost_samples", "event no longer in the ring".to_string())),
+        };
+        match weighed {
             Ok(v) => v,
             Err((reason, detail)) => vec![self.reject(
                 Some(id),
@@ -548,36 +590,26 @@ impl WimEngine {
             .then_some(f)
     }
 
-    /// Lane `k`'s response on global samples `[start, end)`: (highest band-passed FAD value,
-    /// largest |weighing sum|); zeros when the samples are gone.
-    fn response_peaks(&self, k: usize, start: u64, end: u64) -> (f64, f64) {
+    /// Lane `k`'s samples on global samples `[start, end)`, zero levels removed; `None` when
+    /// they are gone.
+    fn lane_samples(&self, k: usize, start: u64, end: u64) -> Option<LaneSamples> {
         let ls = &self.lanes[k];
-        let get = |ci: usize| -> Option<Vec<f64>> {
-            let b = self.zero.baseline(ci);
-            let x = self.ring.extract(ci, start, end)?;
-            Some(
-                x.into_iter()
-                    .map(|v| if v.is_finite() { v - b } else { 0.0 })
-                    .collect(),
-            )
+        let get = |ci: usize| {
+            self.ring
+                .extract_offset(ci, start, end, self.zero.baseline(ci))
         };
-        let mut sum: Vec<f64> = Vec::new();
-        for &ci in &ls.weigh_idx {
-            let Some(x) = get(ci) else { return (0.0, 0.0) };
-            if sum.is_empty() {
-                sum = x;
-            } else {
-                sum.iter_mut().zip(&x).for_each(|(a, b)| *a += b);
-            }
-        }
-        let peak_sum = sum.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let mut top = 0.0f64;
-        for ci in ls.fad_idx {
-            let Some(x) = get(ci) else { return (0.0, 0.0) };
-            let f = axles::filtered(&x, &self.axle_p);
-            top = f.iter().fold(top, |m, v| m.max(*v));
-        }
-        (top, peak_sum)
+        let weigh = ls
+            .weigh_idx
+            .iter()
+            .map(|&ci| get(ci))
+            .collect::<Option<Vec<_>>>()?;
+        let fad = [get(ls.fad_idx[0])?, get(ls.fad_idx[1])?];
+        let filtered = [0, 1].map(|j| axles::filtered(&fad[j].0, &self.axle_p));
+        Some(LaneSamples {
+            weigh,
+            fad,
+            filtered,
+        })
     }
 
     fn weigh(
@@ -586,36 +618,26 @@ impl WimEngine {
         start: u64,
         end: u64,
         other_busy: bool,
+        samples: LaneSamples,
     ) -> Result<Vec<WimOutput>, (&'static str, String)> {
         let ls = &self.lanes[k];
         let fs = self.fs;
         let len = (end - start) as usize;
         let mut flags = WarningFlags::default();
         let extract = |ci: usize| -> Result<(Vec<f64>, usize), (&'static str, String)> {
-            let raw = self
-                .ring
-                .extract(ci, start, end)
-                .ok_or(("lost_samples", "event no longer in the ring".to_string()))?;
-            let b = self.zero.baseline(ci);
-            let mut bad = 0;
-            let x = raw
-                .into_iter()
-                .map(|v| {
-                    if v.is_finite() {
-                        v - b
-                    } else {
-                        bad += 1;
-                        0.0
-                    }
-                })
-                .collect();
-            Ok((x, bad))
+            self.ring
+                .extract_offset(ci, start, end, self.zero.baseline(ci))
+                .ok_or(("lost_samples", "event no longer in the ring".to_string()))
         };
+        let LaneSamples {
+            weigh: weigh_samples,
+            fad: [(fad1, b1), (fad2, b2)],
+            filtered: [f1, f2],
+        } = samples;
         // Weighing channels: drop dead/flat ones, rescale the sum to the full count.
         let mut chans = Vec::new();
         let mut invalid = 0usize;
-        for &ci in &ls.weigh_idx {
-            let (x, bad) = extract(ci)?;
+        for (x, bad) in weigh_samples {
             invalid += bad;
             let range = x.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v))
                 - x.iter().fold(f64::INFINITY, |m, v| m.min(*v));
@@ -639,8 +661,6 @@ impl WimEngine {
         let sum: Vec<f64> = (0..len)
             .map(|i| scale * alive.iter().map(|c| c.0[i]).sum::<f64>())
             .collect();
-        let (fad1, b1) = extract(ls.fad_idx[0])?;
-        let (fad2, b2) = extract(ls.fad_idx[1])?;
         invalid += b1 + b2;
         if b1 > len / 5 || b2 > len / 5 {
             return Err((
@@ -659,8 +679,6 @@ impl WimEngine {
             flags.set(WarningFlags::INVALID_SAMPLES);
         }
         // Axles and speed.
-        let f1 = axles::filtered(&fad1, &self.axle_p);
-        let f2 = axles::filtered(&fad2, &self.axle_p);
         let [g1, g2] = axles::filtered_pair(&fad1, &fad2, ls.fad_beta, &self.axle_p);
         let times = axles::detect(&f1, &f2, [&g1, &g2], self.trig.pre as usize, &self.axle_p);
         if times.t1.is_empty() {

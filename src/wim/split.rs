@@ -173,6 +173,35 @@ impl SampleRing {
         true
     }
 
+    /// Samples `[start, end)` of channel `ci` less `offset`, invalid ones as 0, and how many
+    /// were invalid; `None` when the samples are not held.
+    pub fn extract_offset(
+        &self,
+        ci: usize,
+        start: u64,
+        end: u64,
+        offset: f64,
+    ) -> Option<(Vec<f64>, usize)> {
+        if start < self.oldest() || end > self.next || start >= end {
+            return None;
+        }
+        let n = (end - start) as usize;
+        let k0 = (start % self.cap as u64) as usize;
+        let row = &self.data[ci * self.cap..(ci + 1) * self.cap];
+        let first = (k0 + n).min(self.cap);
+        let mut bad = 0;
+        let mut out = Vec::with_capacity(n);
+        for x in row[k0..first].iter().chain(&row[..n - (first - k0)]) {
+            out.push(if x.is_finite() {
+                f64::from(*x) - offset
+            } else {
+                bad += 1;
+                0.0
+            });
+        }
+        Some((out, bad))
+    }
+
     /// Forget everything and restart at global index `next`.
     pub fn reset(&mut self, next: u64) {
         self.next = next;
