@@ -60,6 +60,54 @@ pub fn theoretical_design(
     phi
 }
 
+/// Rows `rows` of [`theoretical_design`] (the same numbers), filtering only the samples those
+/// rows' Savitzky–Golay windows read: the Moses window of an event is shorter than the event.
+pub fn theoretical_design_rows(
+    strain_il: &InfluenceLine,
+    first_axle_s: &[f64],
+    offsets_m: &[f64],
+    sg: &SavitzkyGolay,
+    rows: std::ops::Range<usize>,
+) -> DMatrix<f64> {
+    let n = first_axle_s.len();
+    let w = sg.params().window;
+    let (i0, i1) = (rows.start.min(n), rows.end.min(n));
+    if n < w || i0 >= i1 {
+        // Too short to filter (zeros, as `derive_with`), or no rows.
+        return DMatrix::zeros(i1.saturating_sub(i0), offsets_m.len());
+    }
+    let h = w / 2;
+    // Window start of output sample i (as `SavitzkyGolay::apply`): the first window near the
+    // start, the last near the end, else centred.
+    let window = |i: usize| -> (usize, usize) {
+        if i < h {
+            (i, 0)
+        } else if i + h >= n {
+            (i + w - n, n - w)
+        } else {
+            (h, i - h)
+        }
+    };
+    let lo = window(i0).1;
+    let hi = window(i1 - 1).1 + w;
+    let mut phi = DMatrix::zeros(i1 - i0, offsets_m.len());
+    let mut col = Vec::with_capacity(hi - lo);
+    for (j, d) in offsets_m.iter().enumerate() {
+        col.clear();
+        col.extend(first_axle_s[lo..hi].iter().map(|s| strain_il.at(s - d)));
+        for i in i0..i1 {
+            let (pos, start) = window(i);
+            let c = sg.weights(pos).unwrap_or(&[]);
+            phi[(i - i0, j)] = c
+                .iter()
+                .zip(&col[start - lo..start - lo + w])
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
+    phi
+}
+
 /// Calibrated acceleration design matrix: v²·a(s − d_j) with `a` per unit v².
 pub fn calibrated_design(
     accel_il: &InfluenceLine,
@@ -104,6 +152,25 @@ pub fn banded_design(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn design_rows_are_the_rows_of_the_full_design() {
+        // Reference: `theoretical_design` on the whole record (SG over every column), then the
+        // rows; exact equality, including rows in the filter's first and last windows.
+        let il = InfluenceLine {
+            x0_m: -1.0,
+            dx_m: 0.05,
+            ordinates: (0..200).map(|k| (k as f64 * 0.07).sin()).collect(),
+        };
+        let s: Vec<f64> = (0..300).map(|i| -2.0 + i as f64 * 0.04).collect();
+        let sg = differentiator(11, 512.0).unwrap();
+        let offsets = [0.0, 1.3, 4.1];
+        let full = theoretical_design(&il, &s, &offsets, &sg);
+        for (i0, i1) in [(0, 300), (0, 3), (3, 8), (40, 260), (295, 300), (120, 121)] {
+            let part = theoretical_design_rows(&il, &s, &offsets, &sg, i0..i1);
+            assert_eq!(part, full.rows(i0, i1 - i0).into_owned(), "rows {i0}..{i1}");
+        }
+    }
 
     #[test]
     fn derived_acceleration_of_a_sinusoid() {

@@ -783,14 +783,21 @@ impl WimEngine {
             };
             let bands: Vec<(f64, &InfluenceLine)> =
                 ls.accel_bands.iter().map(|(v, l)| (*v, l)).collect();
-            let phi_a = match (&ls.accel_il, &ls.single_il) {
-                _ if !bands.is_empty() => accel::banded_design(&bands, &s_first, &offsets, v),
-                (Some(il), _) => Some(accel::calibrated_design(il, &s_first, &offsets, v)),
-                (None, Some(sil)) => Some(accel::theoretical_design(sil, &s_first, &offsets, sg)),
+            // Only the Moses window's rows (i0..i1) of the design are built.
+            let s_win = &s_first[i0..i1];
+            let rows = match (&ls.accel_il, &ls.single_il) {
+                _ if !bands.is_empty() => accel::banded_design(&bands, s_win, &offsets, v),
+                (Some(il), _) => Some(accel::calibrated_design(il, s_win, &offsets, v)),
+                (None, Some(sil)) => Some(accel::theoretical_design_rows(
+                    sil,
+                    &s_first,
+                    &offsets,
+                    sg,
+                    i0..i1,
+                )),
                 _ => None,
             };
-            if let Some(phi_a) = phi_a {
-                let rows = phi_a.rows(i0, i1 - i0).into_owned();
+            if let Some(rows) = rows {
                 // Idle noise of the derived signal from the pre-trigger margin.
                 let m = (self.trig.pre as usize).min(a.len()).max(2);
                 let w = self.cfg.accel_sg_window;
