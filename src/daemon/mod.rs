@@ -11,36 +11,15 @@ pub mod run;
 pub mod source;
 
 use crate::config::Site;
-use crate::model::{NS_PER_S, SourceItem};
-use crate::vbi::damage::DamageSchedule;
-use crate::vbi::sim::Simulator;
-use crate::vbi::traffic::calibration_run;
 use crate::wim::Calibration;
-use crate::wim::calibrate::{CalibrationMethod, calibrate};
 
-/// Influence lines from a simulated calibration run of `n` known trucks on a healthy bridge
-/// (what `bridgewatch simulate --calibration N` followed by `bridgewatch calibrate` does, in
-/// memory).
+/// Influence lines from a simulated calibration run of `n` known trucks on a healthy bridge,
+/// stamped with the wall clock ([`bridgewatch_core::harness::simulated_calibration`]).
 pub fn simulated_calibration(site: &Site, n: usize, seed: u64) -> anyhow::Result<Calibration> {
-    let start_ns = site.simulator.environment.start_unix_s * NS_PER_S;
-    let trucks = calibration_run(site, n, seed);
-    let last = trucks.last().map_or(start_ns, |t| t.arrival_ns);
-    let sim = Simulator::new(site, seed, trucks.into_iter(), DamageSchedule::new(&[]))?
-        .until_ns(last + 10 * NS_PER_S);
-    let (mut blocks, mut truths) = (Vec::new(), Vec::new());
-    for item in sim {
-        match item {
-            SourceItem::Block(b) => blocks.push(b),
-            SourceItem::Truth(t) => truths.push(t),
-            SourceItem::Temperature(_) => {}
-        }
-    }
-    let created = crate::model::rfc3339(crate::store::now_ns());
-    Ok(calibrate(
+    Ok(bridgewatch_core::harness::simulated_calibration(
         site,
-        &blocks,
-        &truths,
-        CalibrationMethod::Matrix,
-        &created,
+        n,
+        seed,
+        crate::store::now_ns(),
     )?)
 }

@@ -3,9 +3,9 @@
 //! Targets: a 145 m lane profile at 1 cm (the default site's range) in milliseconds; traffic
 //! generation far faster than the coupled solver consumes it.
 
-use bridgewatch::config::Site;
-use bridgewatch::vbi::road::{Iso8608Params, RoadClass, RoadProfile, lane_profiles};
-use bridgewatch::vbi::traffic::TrafficGenerator;
+use bridgewatch_core::config::Site;
+use bridgewatch_core::vbi::road::{Iso8608Params, RoadClass, RoadProfile, lane_profiles};
+use bridgewatch_core::vbi::traffic::TrafficGenerator;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 

@@ -169,12 +169,13 @@ pub struct YearSetup {
 
 impl YearSetup {
     /// The site's road, and influence lines from a simulated calibration run
-    /// ([`crate::daemon::simulated_calibration`] with the daemon's truck count and seed).
+    /// ([`crate::harness::simulated_calibration`] with the daemon's truck count and seed).
     pub fn new(site: &Site) -> Result<Self, StudyError> {
-        let calibration = crate::daemon::simulated_calibration(
+        let calibration = crate::harness::simulated_calibration(
             site,
             site.daemon.calibration_trucks.max(1),
             site.daemon.seed,
+            crate::study::stamp_ns(site),
         )
         .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?;
         Self::with_calibration(site, calibration)

@@ -7,18 +7,22 @@
 //! above fs/2 followed the load quasi-statically with q̈ = 0 (on the 6 m deck: every mode above
 //! mode 2, and with them the whole quasi-static curvature of the influence line).
 
-use bridgewatch::config::Site;
-use bridgewatch::config::simulator::RoadProfileConfig;
-use bridgewatch::model::{G, VehicleKind, VehicleTruth};
-use bridgewatch::vbi::beam::Beam;
-use bridgewatch::vbi::coupled::BridgeModes;
-use bridgewatch::vbi::road::lane_profiles;
-use bridgewatch::vbi::sim::{CrossingSetup, simulate_crossing};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::config::simulator::RoadProfileConfig;
+use bridgewatch_core::model::{G, VehicleKind, VehicleTruth};
+use bridgewatch_core::vbi::beam::Beam;
+use bridgewatch_core::vbi::coupled::BridgeModes;
+use bridgewatch_core::vbi::road::lane_profiles;
+use bridgewatch_core::vbi::sim::{CrossingSetup, simulate_crossing};
 
 /// (mid-span acceleration, mid-span deflection, fs) of a 10 t quarter-car at `v` on a smooth
 /// road, with EI × (1 − `loss`) in the elements whose centre lies in 3.6–3.8 m.
 fn crossing(v: f64, loss: f64) -> (Vec<f64>, Vec<f64>, f64) {
-    let mut site = Site::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml")).unwrap();
+    let mut site = Site::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/default.toml"
+    ))
+    .unwrap();
     site.simulator.road.profile = RoadProfileConfig::Smooth;
     let mut setup = CrossingSetup::new(&site, lane_profiles(&site, 3).unwrap()).unwrap();
     if loss > 0.0 {

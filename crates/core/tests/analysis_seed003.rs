@@ -6,19 +6,23 @@
 //! of the deflection influence line jumps by 1/(1 − loss) over the damaged elements;
 //! docs/analysis.md, "Which acceleration").
 
-use bridgewatch::analysis::{Crossing, DamageLocatorParams, locate_damage};
-use bridgewatch::config::Site;
-use bridgewatch::config::simulator::RoadProfileConfig;
-use bridgewatch::model::{G, VehicleKind, VehicleTruth};
-use bridgewatch::vbi::beam::Beam;
-use bridgewatch::vbi::coupled::BridgeModes;
-use bridgewatch::vbi::road::lane_profiles;
-use bridgewatch::vbi::sim::{CrossingSetup, simulate_crossing};
+use bridgewatch_core::analysis::{Crossing, DamageLocatorParams, locate_damage};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::config::simulator::RoadProfileConfig;
+use bridgewatch_core::model::{G, VehicleKind, VehicleTruth};
+use bridgewatch_core::vbi::beam::Beam;
+use bridgewatch_core::vbi::coupled::BridgeModes;
+use bridgewatch_core::vbi::road::lane_profiles;
+use bridgewatch_core::vbi::sim::{CrossingSetup, simulate_crossing};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 fn site(road: &str) -> Site {
-    let mut site = Site::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml")).unwrap();
+    let mut site = Site::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/default.toml"
+    ))
+    .unwrap();
     site.simulator.road.profile = if road == "smooth" {
         RoadProfileConfig::Smooth
     } else {

@@ -20,6 +20,8 @@ pub mod il;
 pub mod offset;
 pub mod speed;
 pub mod split;
+/// Synthetic events with known answers, for tests and benchmarks (feature `testkit`).
+#[cfg(any(test, feature = "testkit"))]
 pub mod testkit;
 pub mod weigh;
 

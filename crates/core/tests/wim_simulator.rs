@@ -7,17 +7,19 @@
 //! not depend on vbi, so the glue lives here. `cargo test --test wim_simulator -- --nocapture`
 //! prints the reports quoted in docs/wim.md.
 
-use bridgewatch::config::Site;
-use bridgewatch::config::simulator::RoadProfileConfig;
-use bridgewatch::model::{Block, NS_PER_S, RejectedEvent, SourceItem, VehicleRecord, VehicleTruth};
-use bridgewatch::vbi::damage::DamageSchedule;
-use bridgewatch::vbi::road::lane_profiles;
-use bridgewatch::vbi::sim::Simulator;
-use bridgewatch::vbi::traffic::{TrafficGenerator, calibration_run};
-use bridgewatch::wim::calibrate::{self, CalibrationMethod};
-use bridgewatch::wim::engine::match_truth;
-use bridgewatch::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
-use bridgewatch::wim::{Calibration, WimEngine, WimOutput};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::config::simulator::RoadProfileConfig;
+use bridgewatch_core::model::{
+    Block, NS_PER_S, RejectedEvent, SourceItem, VehicleRecord, VehicleTruth,
+};
+use bridgewatch_core::vbi::damage::DamageSchedule;
+use bridgewatch_core::vbi::road::lane_profiles;
+use bridgewatch_core::vbi::sim::Simulator;
+use bridgewatch_core::vbi::traffic::{TrafficGenerator, calibration_run};
+use bridgewatch_core::wim::calibrate::{self, CalibrationMethod};
+use bridgewatch_core::wim::engine::match_truth;
+use bridgewatch_core::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
+use bridgewatch_core::wim::{Calibration, WimEngine, WimOutput};
 
 /// The default site on an ISO 8608 class A road with single-presence traffic at `vpd` vehicles a
 /// day (high, so that a short run holds a few hundred trucks).
@@ -204,7 +206,7 @@ fn acceptance_figures_on_simulated_traffic() {
     // parabola by about that) — asserted at the target.
     assert!(d.spacings_within_pct >= 95.0, "{}", d.spacings_within_pct);
     // Strain B-WIM: gross weight A(5), groups and single axles at least B+(7).
-    let class = |c: &Option<bridgewatch::wim::cost323::CriterionResult>| {
+    let class = |c: &Option<bridgewatch_core::wim::cost323::CriterionResult>| {
         c.as_ref().and_then(|c| c.class.clone()).unwrap_or_default()
     };
     assert_eq!(class(&r.strain.gross_weight), "A(5)");
@@ -305,6 +307,6 @@ fn one_heavy_truck_in_lane_1_gives_one_record_and_no_lane_2_event() {
     assert!(
         !recs[0]
             .flags
-            .has(bridgewatch::model::WarningFlags::MULTIPLE_PRESENCE)
+            .has(bridgewatch_core::model::WarningFlags::MULTIPLE_PRESENCE)
     );
 }

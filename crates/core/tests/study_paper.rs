@@ -5,8 +5,8 @@
 //! larger on the rough road, std growing with loss). The full-scale figures are in
 //! docs/studies.md.
 
-use bridgewatch::config::Site;
-use bridgewatch::study::{self, NoProgress, Report, StudyOptions};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::study::{self, NoProgress, Report, StudyOptions};
 
 fn run(name: &str, scale: f64, threads: usize) -> Report {
     let opts = StudyOptions {
@@ -126,41 +126,4 @@ fn stiffness_frequency_follows_root_ei_and_gvw_spread_grows_with_loss() {
     // the mean inferred GVW rises with the loss.
     assert!(num(&r, "acc_mean_slope_pct_per_3pct") > 0.0);
     assert_eq!(num(&r, "weighed_min"), 20.0);
-}
-
-#[test]
-fn cli_writes_the_feasibility_report() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
-        .args(["study", "feasibility", "--scale", "0.1", "--threads", "1"])
-        .arg("--out")
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let d = dir.path().join("feasibility");
-    let md = std::fs::read_to_string(d.join("report.md")).unwrap();
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
-    let slope = json["numbers"]["class_a_slope"].as_f64().unwrap();
-    assert!(slope > 0.3 && slope < 1.0, "{slope}");
-    // The Markdown table quotes the same number.
-    assert!(
-        md.contains(&format!("| ISO class A | {slope:.3} |")),
-        "{md}"
-    );
-    for svg in ["scaling.svg", "superposition.svg"] {
-        let s = std::fs::read_to_string(d.join(svg)).unwrap();
-        assert!(s.starts_with("<svg"), "{svg}");
-        assert!(md.contains(&format!("({svg})")), "{svg} not linked");
-    }
-    assert!(s_contains(&json, "superposition_acc_error_pct_of_peak"));
-}
-
-fn s_contains(j: &serde_json::Value, key: &str) -> bool {
-    j["numbers"][key].as_f64().is_some_and(f64::is_finite)
 }

@@ -20,6 +20,12 @@ use crate::config::Site;
 
 pub use report::{Figure, Report, Series, SeriesStyle};
 
+/// The `created` stamp of a study's calibrations: the simulated start of the site's clock, so a
+/// study stays a deterministic function of its inputs.
+pub(crate) fn stamp_ns(site: &Site) -> i64 {
+    site.simulator.environment.start_unix_s * crate::model::NS_PER_S
+}
+
 /// What can stop a study.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {

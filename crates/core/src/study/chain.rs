@@ -53,7 +53,7 @@ pub fn spaced(site: &Site, mut truths: Vec<VehicleTruth>, gap_s: f64) -> Vec<Veh
 
 /// Influence lines calibrated from `truths` (known loads) crossing the site's road on the healthy
 /// bridge, weighed by the engine's own calibration (`wim::calibrate`, matrix method); lanes
-/// without a vehicle stay uncalibrated. `daemon::simulated_calibration` is this with the
+/// without a vehicle stay uncalibrated. `harness::simulated_calibration` is this with the
 /// product's calibration trucks.
 pub fn calibrate_with(
     site: &Site,

@@ -1,21 +1,21 @@
 //! The year engine (issue 7): idle skipping changes no vehicle, chunked runs do not depend on the
-//! thread count, a damaged continuation alarms only after the onset, and the CLI writes the
-//! report files.
+//! thread count, a damaged continuation alarms only after the onset (the CLI's report files:
+//! tests/study_cli.rs).
 
 use std::ops::ControlFlow;
 
-use bridgewatch::config::Site;
-use bridgewatch::config::monitor::{BaselineConfig, BinsConfig, MonitorConfig, default_rules};
-use bridgewatch::config::simulator::{DamageKind, DamageScenario};
-use bridgewatch::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
-use bridgewatch::monitor::alarms::AlarmState;
-use bridgewatch::monitor::{Monitor, PushOutcome};
-use bridgewatch::study::NoProgress;
-use bridgewatch::study::year::{TrafficMode, YearSetup, YearSink, YearSpec, run_year};
-use bridgewatch::vbi::damage::DamageSchedule;
-use bridgewatch::vbi::sim::Simulator;
-use bridgewatch::vbi::traffic::TrafficGenerator;
-use bridgewatch::wim::{WimEngine, WimOutput};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::config::monitor::{BaselineConfig, BinsConfig, MonitorConfig, default_rules};
+use bridgewatch_core::config::simulator::{DamageKind, DamageScenario};
+use bridgewatch_core::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
+use bridgewatch_core::monitor::alarms::AlarmState;
+use bridgewatch_core::monitor::{Monitor, PushOutcome};
+use bridgewatch_core::study::NoProgress;
+use bridgewatch_core::study::year::{TrafficMode, YearSetup, YearSink, YearSpec, run_year};
+use bridgewatch_core::vbi::damage::DamageSchedule;
+use bridgewatch_core::vbi::sim::Simulator;
+use bridgewatch_core::vbi::traffic::TrafficGenerator;
+use bridgewatch_core::wim::{WimEngine, WimOutput};
 
 /// The default site with dense traffic (so a short run holds many vehicles).
 fn busy_site(per_day: f64) -> Site {
@@ -131,7 +131,7 @@ impl YearSink for Collect {
 }
 
 fn setup(site: &Site) -> YearSetup {
-    let cal = bridgewatch::daemon::simulated_calibration(site, 2, 3).unwrap();
+    let cal = bridgewatch_core::harness::simulated_calibration(site, 2, 3, 0).unwrap();
     YearSetup::with_calibration(site, cal).unwrap()
 }
 
@@ -204,58 +204,13 @@ fn a_damaged_run_alarms_after_the_onset_and_not_before() {
     assert!(!c.alarms.is_empty(), "no alarm after a 20 % loss");
 }
 
-/// `bridgewatch study year` on a site with light traffic writes report.md, report.json and the
-/// figure, and the JSON holds the vehicle count.
-#[test]
-fn the_cli_writes_the_report_files() {
-    let dir = std::env::temp_dir().join(format!("bw_study_year_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let mut toml = std::fs::read_to_string("config/default.toml").unwrap();
-    toml.push_str(
-        "\n[simulator.traffic]\nvehicles_per_day = 40\n\n[daemon]\ncalibration_trucks = 2\n",
-    );
-    let cfg = dir.join("site.toml");
-    std::fs::write(&cfg, toml).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
-        .args([
-            "study",
-            "year",
-            "--scale",
-            "0.001",
-            "--threads",
-            "2",
-            "--config",
-        ])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let d = dir.join("year");
-    let md = std::fs::read_to_string(d.join("report.md")).unwrap();
-    assert!(md.contains("vehicles/s"), "{md}");
-    assert!(d.join("records_per_day.svg").exists());
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
-    let n = json["numbers"]["vehicles"].as_f64().unwrap();
-    // 40 vehicles/day over one day: Poisson, 40 ± 3σ.
-    assert!((20.0..=60.0).contains(&n), "{n} vehicles");
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
 /// Not a check (minutes of simulation): prints the season probe of `study detection` for the
 /// default monitor and the alternatives — `cargo test --release --test study_year -- --ignored
 /// --nocapture season_probe`.
 #[test]
 #[ignore]
 fn season_probe_report() {
-    use bridgewatch::study::detection::{candidates, season_probe};
+    use bridgewatch_core::study::detection::{candidates, season_probe};
     let site = Site::default_site();
     let setup = YearSetup::new(&site).unwrap();
     let cands = candidates(&site);

@@ -76,8 +76,13 @@ pub fn run(
     };
     let s = site_on(site, profile);
     progress.start(1, "calibration");
-    let cal = crate::daemon::simulated_calibration(&s, CALIBRATION_TRUCKS, opts.seed)
-        .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?;
+    let cal = crate::harness::simulated_calibration(
+        &s,
+        CALIBRATION_TRUCKS,
+        opts.seed,
+        crate::study::stamp_ns(&s),
+    )
+    .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?;
     progress.advance(1);
     progress.start((LEVELS_PCT.len() * n) as u64, "trucks");
     // Common random numbers: the same trucks and sensor-noise seed at every level, so the

@@ -7,10 +7,10 @@
 
 use std::hint::black_box;
 
-use bridgewatch::config::Site;
-use bridgewatch::model::{VehicleKind, VehicleTruth};
-use bridgewatch::vbi::road::lane_profiles;
-use bridgewatch::vbi::sim::{CrossingSetup, simulate_crossing};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::model::{VehicleKind, VehicleTruth};
+use bridgewatch_core::vbi::road::lane_profiles;
+use bridgewatch_core::vbi::sim::{CrossingSetup, simulate_crossing};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn benches(c: &mut Criterion) {

@@ -126,10 +126,13 @@ pub fn run(
     progress.start(variants.len() as u64, "calibrations");
     let cals: Vec<Calibration> = chain::parallel(&variants, opts.workers(), |&(r, lines)| {
         let c = match lines {
-            Lines::Trucks => {
-                crate::daemon::simulated_calibration(&sites[r], CALIBRATION_TRUCKS, opts.seed)
-                    .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?
-            }
+            Lines::Trucks => crate::harness::simulated_calibration(
+                &sites[r],
+                CALIBRATION_TRUCKS,
+                opts.seed,
+                crate::study::stamp_ns(&sites[r]),
+            )
+            .map_err(|e| StudyError::Setup(format!("calibration: {e:#}")))?,
             Lines::HalfCars => {
                 let seed = opts.seed.wrapping_mul(1000) + 999;
                 let cars = chain::spaced(
@@ -304,7 +307,7 @@ pub fn run(
              random per vehicle) crossing lane 1 alone, {GAP_S} s apart, simulated with sensor \
              noise and weighed by `WimEngine` with influence lines calibrated from \
              {CALIBRATION_TRUCKS} simulated trucks per lane on the same road and the healthy \
-             bridge (`daemon::simulated_calibration`, the product's calibration). The \
+             bridge (`harness::simulated_calibration`, the product's calibration). The \
              \"half-car lines\" rows weigh the same sets with lines calibrated from \
              {CALIBRATION_TRUCKS} half-cars of the same population in lane 1 (a calibration \
              vehicle like the measured ones, seed-000 §6 item 1 b). Errors are (inferred − \

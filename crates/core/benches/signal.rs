@@ -7,10 +7,10 @@
 use std::f64::consts::PI;
 use std::hint::black_box;
 
-use bridgewatch::signal::cwt::{CwtParams, Wavelet, cwt};
-use bridgewatch::signal::emd::{EmdParams, emd};
-use bridgewatch::signal::savgol::{SavGolParams, SavitzkyGolay};
-use bridgewatch::signal::xcorr::{XcorrParams, xcorr_peak};
+use bridgewatch_core::signal::cwt::{CwtParams, Wavelet, cwt};
+use bridgewatch_core::signal::emd::{EmdParams, emd};
+use bridgewatch_core::signal::savgol::{SavGolParams, SavitzkyGolay};
+use bridgewatch_core::signal::xcorr::{XcorrParams, xcorr_peak};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 const FS: f64 = 512.0;

@@ -6,9 +6,9 @@
 
 use std::hint::black_box;
 
-use bridgewatch::config::Site;
-use bridgewatch::vbi::beam::Beam;
-use bridgewatch::vbi::integrate::{
+use bridgewatch_core::config::Site;
+use bridgewatch_core::vbi::beam::Beam;
+use bridgewatch_core::vbi::integrate::{
     IntegrationParameters, LinearIntegrator, ModalIntegrator, Scheme, State,
 };
 use criterion::{Criterion, criterion_group, criterion_main};

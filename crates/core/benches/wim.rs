@@ -7,10 +7,10 @@
 //! ghost-axle pass), the free-vibration fit and acceleration Moses. Events per second = 1 / time
 //! per iteration. Target (issue 3): ≥ 2,000 events/s on one core.
 
-use bridgewatch::config::Site;
-use bridgewatch::model::NS_PER_S;
-use bridgewatch::wim::testkit::{self, SynthParams};
-use bridgewatch::wim::{WimEngine, WimOutput};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::model::NS_PER_S;
+use bridgewatch_core::wim::testkit::{self, SynthParams};
+use bridgewatch_core::wim::{WimEngine, WimOutput};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 

@@ -139,7 +139,10 @@ fn daemon_and_alert_sections_validate_and_stay_out_of_the_serialised_site() {
 
 #[test]
 fn the_deploy_example_site_file_validates() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/site.example.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../deploy/site.example.toml"
+    );
     let site = Site::load(path).unwrap();
     assert_eq!(site.daemon.source, daemon::SourceKind::Tcp);
     assert_eq!(site.alert.receivers.len(), 1);

@@ -2,17 +2,17 @@
 //! crossed by the paper's vehicles V1 and V2 at 0.93 m/s; the bridge frequency is followed with
 //! the normalised MLP CWT ridge of mid-span acceleration (analysis::frequency).
 
-use bridgewatch::analysis::{Crossing, FrequencyTrackParams, track_frequency};
-use bridgewatch::config::Site;
-use bridgewatch::vbi::coupled::CoupledSystem;
-use bridgewatch::vbi::road::lane_profiles;
-use bridgewatch::vbi::sim::CrossingSetup;
-use bridgewatch::vbi::vehicle::{VehicleModel, seed004_lab_vehicle};
+use bridgewatch_core::analysis::{Crossing, FrequencyTrackParams, track_frequency};
+use bridgewatch_core::config::Site;
+use bridgewatch_core::vbi::coupled::CoupledSystem;
+use bridgewatch_core::vbi::road::lane_profiles;
+use bridgewatch_core::vbi::sim::CrossingSetup;
+use bridgewatch_core::vbi::vehicle::{VehicleModel, seed004_lab_vehicle};
 
 const SPEED: f64 = 0.93; // seed-004 Table 2
-const WHEELBASE: f64 = bridgewatch::vbi::vehicle::SEED004_WHEELBASE_M;
+const WHEELBASE: f64 = bridgewatch_core::vbi::vehicle::SEED004_WHEELBASE_M;
 
-/// seed-004 Table 2 vehicle and its a1 ([`bridgewatch::vbi::vehicle::seed004_lab_vehicle`]).
+/// seed-004 Table 2 vehicle and its a1 ([`bridgewatch_core::vbi::vehicle::seed004_lab_vehicle`]).
 fn lab_vehicle(k1: f64, k2: f64) -> (VehicleModel, f64) {
     seed004_lab_vehicle(k1, k2).unwrap()
 }
@@ -28,7 +28,11 @@ struct Run {
 /// after the rear axle leaves; mid-span acceleration (Σ of the integrated modes' q̈ — the first
 /// mode is far below the output's Nyquist frequency).
 fn crossing(model: VehicleModel) -> Run {
-    let site = Site::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/lab-beam.toml")).unwrap();
+    let site = Site::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/lab-beam.toml"
+    ))
+    .unwrap();
     let roads = lane_profiles(&site, 1).unwrap();
     let setup = CrossingSetup::new(&site, roads).unwrap();
     let f_empty_hz = setup.modes.omega2[0].sqrt() / std::f64::consts::TAU;

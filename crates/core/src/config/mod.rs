@@ -233,7 +233,7 @@ impl Site {
 }
 
 /// The bundled default site file.
-pub const DEFAULT_SITE_TOML: &str = include_str!("../../config/default.toml");
+pub const DEFAULT_SITE_TOML: &str = include_str!("../../../../config/default.toml");
 
 #[cfg(test)]
 mod tests;
