@@ -102,11 +102,14 @@ pub enum VehicleKind {
     Rigid4,
     /// Five-axle articulated truck: tractor with two single axles, semi-trailer tridem, class `113`.
     Artic5,
+    /// seed-004's laboratory model vehicle V1 (Table 2: 21.35 kg rigid body on two springs that
+    /// act on the beam directly, 0.4 m wheelbase); the traffic-mix code `lab`, for the lab beam.
+    LabModel,
 }
 
 impl VehicleKind {
     /// Every kind, for iteration in tests and tables.
-    pub const ALL: [VehicleKind; 7] = [
+    pub const ALL: [VehicleKind; 8] = [
         VehicleKind::QuarterCar,
         VehicleKind::TwoQuarterCars,
         VehicleKind::HalfCar,
@@ -114,13 +117,17 @@ impl VehicleKind {
         VehicleKind::Rigid3,
         VehicleKind::Rigid4,
         VehicleKind::Artic5,
+        VehicleKind::LabModel,
     ];
 
     /// Number of axles.
     pub fn axle_count(self) -> usize {
         match self {
             VehicleKind::QuarterCar => 1,
-            VehicleKind::TwoQuarterCars | VehicleKind::HalfCar | VehicleKind::Rigid2 => 2,
+            VehicleKind::TwoQuarterCars
+            | VehicleKind::HalfCar
+            | VehicleKind::Rigid2
+            | VehicleKind::LabModel => 2,
             VehicleKind::Rigid3 => 3,
             VehicleKind::Rigid4 => 4,
             VehicleKind::Artic5 => 5,
@@ -132,7 +139,10 @@ impl VehicleKind {
     pub fn class_code(self) -> &'static str {
         match self {
             VehicleKind::QuarterCar => "1",
-            VehicleKind::TwoQuarterCars | VehicleKind::HalfCar | VehicleKind::Rigid2 => "11",
+            VehicleKind::TwoQuarterCars
+            | VehicleKind::HalfCar
+            | VehicleKind::Rigid2
+            | VehicleKind::LabModel => "11",
             VehicleKind::Rigid3 => "12",
             VehicleKind::Rigid4 => "22",
             VehicleKind::Artic5 => "113",

@@ -33,7 +33,7 @@ impl SimulatorConfig {
                 i.substeps
             ));
         }
-        if i.scheme == Scheme::WilsonTheta && !(1.37..=2.0).contains(&i.wilson_theta) {
+        if i.scheme == IntegrationScheme::WilsonTheta && !(1.37..=2.0).contains(&i.wilson_theta) {
             out.push(format!(
                 "integration.wilson_theta must be in [1.37, 2] for unconditional stability, got {}",
                 i.wilson_theta
@@ -75,7 +75,7 @@ impl SimulatorConfig {
 /// Time-integration scheme for the coupled vehicle–bridge system.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Scheme {
+pub enum IntegrationScheme {
     /// Wilson-θ (seed-000 uses θ = 1.420815).
     WilsonTheta,
     /// Newmark average acceleration (γ = 1/2, β = 1/4).
@@ -85,7 +85,7 @@ pub enum Scheme {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IntegrationConfig {
-    pub scheme: Scheme,
+    pub scheme: IntegrationScheme,
     pub wilson_theta: f64,
     /// Internal time steps per output sample (the internal rate is `substeps × sample_rate_hz`).
     pub substeps: u32,
@@ -96,7 +96,7 @@ pub struct IntegrationConfig {
 impl Default for IntegrationConfig {
     fn default() -> Self {
         Self {
-            scheme: Scheme::WilsonTheta,
+            scheme: IntegrationScheme::WilsonTheta,
             wilson_theta: 1.420815,
             substeps: 4,
             free_vibration_s: 1.0,
@@ -346,7 +346,8 @@ impl Default for TrafficConfig {
     }
 }
 
-const TRAFFIC_CLASSES: [&str; 4] = ["11", "12", "22", "113"];
+/// Codes of the traffic mix: the four truck classes, and `lab` (seed-004's model vehicle).
+const TRAFFIC_CLASSES: [&str; 5] = ["11", "12", "22", "113", "lab"];
 
 impl TrafficConfig {
     /// Problems with the traffic section for a site of `n_lanes` lanes.
@@ -394,7 +395,7 @@ impl TrafficConfig {
         for (k, c) in self.class_mix.iter().enumerate() {
             if !TRAFFIC_CLASSES.contains(&c.class.as_str()) {
                 out.push(format!(
-                    "traffic.class_mix[{k}].class must be one of 11, 12, 22, 113, got '{}'",
+                    "traffic.class_mix[{k}].class must be one of 11, 12, 22, 113, lab, got '{}'",
                     c.class
                 ));
             }
@@ -416,7 +417,7 @@ impl TrafficConfig {
             && !TRAFFIC_CLASSES.contains(&c.as_str())
         {
             out.push(format!(
-                "traffic.only_class must be one of 11, 12, 22, 113, got '{c}'"
+                "traffic.only_class must be one of 11, 12, 22, 113, lab, got '{c}'"
             ));
         }
         let [lo, hi] = self.speed_range_mps;

@@ -17,7 +17,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::config::simulator::{IntegrationConfig, Scheme};
+use crate::config::simulator::{IntegrationConfig, IntegrationScheme};
 use crate::config::{Direction, Lane};
 use crate::vbi::VbiError;
 use crate::vbi::beam::{Beam, SparseRow};
@@ -57,9 +57,9 @@ enum RuleKind {
 
 impl StepRule {
     /// Rule for one step `dt` of the configured scheme.
-    pub fn new(scheme: Scheme, theta: f64, dt: f64) -> Self {
+    pub fn new(scheme: IntegrationScheme, theta: f64, dt: f64) -> Self {
         match scheme {
-            Scheme::WilsonTheta => {
+            IntegrationScheme::WilsonTheta => {
                 let tau = theta * dt;
                 let a0 = 6.0 / (tau * tau);
                 let a1 = 3.0 / tau;
@@ -79,7 +79,7 @@ impl StepRule {
                     },
                 }
             }
-            Scheme::NewmarkAverage => {
+            IntegrationScheme::NewmarkAverage => {
                 let a0 = 4.0 / (dt * dt);
                 let a2 = 4.0 / dt;
                 StepRule {
@@ -209,7 +209,7 @@ pub struct LaneState {
 /// Settings of the coupled integration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CoupledParameters {
-    pub scheme: Scheme,
+    pub scheme: IntegrationScheme,
     pub theta: f64,
     /// Output sample interval, s.
     pub dt_out_s: f64,
@@ -1058,7 +1058,7 @@ mod tests {
             fad_channels: [0, 0],
         };
         let p = CoupledParameters {
-            scheme: Scheme::WilsonTheta,
+            scheme: IntegrationScheme::WilsonTheta,
             theta: 1.420815,
             dt_out_s: 1.0 / 512.0,
             substeps: 2,

@@ -39,10 +39,49 @@ impl Scheme {
     /// From the site file's `[simulator.integration]` section.
     pub fn from_config(c: &crate::config::simulator::IntegrationConfig) -> Scheme {
         match c.scheme {
-            crate::config::simulator::Scheme::WilsonTheta => Scheme::WilsonTheta {
+            crate::config::simulator::IntegrationScheme::WilsonTheta => Scheme::WilsonTheta {
                 theta: c.wilson_theta,
             },
-            crate::config::simulator::Scheme::NewmarkAverage => Scheme::NewmarkAverage,
+            crate::config::simulator::IntegrationScheme::NewmarkAverage => Scheme::NewmarkAverage,
+        }
+    }
+}
+
+/// Relative period elongation T̄/T − 1 of `scheme` on an undamped mode stepped at
+/// Δt/T = `dt_over_t`: how much lower than the model's own frequency the integrated mode rings
+/// (f̄ = f/(1 + elongation)). Newmark average acceleration: the closed form
+/// (πΔt/T)/atan(πΔt/T) − 1 (the trapezoidal rule maps ωΔt to 2·atan(ωΔt/2)). Wilson-θ: the phase
+/// of the amplification matrix for ü + ω²u = 0, derived by hand from the linear-acceleration
+/// assumption over τ = θΔt (Bathe §9.4): with a_τ = ü + θ(ü⁺ − ü),
+/// u_τ = u + τu̇ + τ²(a_τ + 2ü)/6 and a_τ + ω²u_τ = 0; then ü⁺ = ü + (a_τ − ü)/θ,
+/// u̇⁺ = u̇ + Δt(ü + ü⁺)/2, u⁺ = u + Δt u̇ + Δt²(ü⁺ + 2ü)/6. Tested against the measured period
+/// of a stepped free vibration.
+pub fn period_elongation(scheme: Scheme, dt_over_t: f64) -> f64 {
+    use std::f64::consts::PI;
+    match scheme {
+        Scheme::NewmarkAverage => (PI * dt_over_t) / (PI * dt_over_t).atan() - 1.0,
+        Scheme::WilsonTheta { theta } => {
+            let (w, dt) = (2.0 * PI, dt_over_t);
+            let tau = theta * dt;
+            let mut a = nalgebra::Matrix3::zeros();
+            for j in 0..3 {
+                let mut e = [0.0; 3];
+                e[j] = 1.0;
+                let [u, v, acc] = e;
+                let a_tau = -w * w * (u + tau * v + tau * tau * acc / 3.0)
+                    / (1.0 + w * w * tau * tau / 6.0);
+                let a1 = acc + (a_tau - acc) / theta;
+                let v1 = v + dt / 2.0 * (acc + a1);
+                let u1 = u + dt * v + dt * dt / 6.0 * (a1 + 2.0 * acc);
+                a.set_column(j, &nalgebra::Vector3::new(u1, v1, a1));
+            }
+            let ev = a.complex_eigenvalues();
+            let lam = ev
+                .iter()
+                .max_by(|x, y| x.im.abs().total_cmp(&y.im.abs()))
+                .copied()
+                .unwrap_or_default();
+            2.0 * PI * dt / lam.im.atan2(lam.re).abs() - 1.0
         }
     }
 }
@@ -517,10 +556,8 @@ mod tests {
         (crossings[cycles] - crossings[0]) / cycles as f64
     }
 
-    /// Wilson-θ amplification matrix for ü + ω²u = 0, derived by hand from the linear-acceleration
-    /// assumption over τ = θΔt (not from the step coefficients): with a_τ = ü + θ(ü⁺ − ü),
-    /// u_τ = u + τu̇ + τ²(a_τ + 2ü)/6 and a_τ + ω²u_τ = 0; then ü⁺ = ü + (a_τ − ü)/θ,
-    /// u̇⁺ = u̇ + Δt(ü + ü⁺)/2, u⁺ = u + Δt u̇ + Δt²(ü⁺ + 2ü)/6. Returns (period/T − 1, |λ|).
+    /// Wilson-θ's elongation ([`period_elongation`]) and spectral radius |λ| of its
+    /// amplification matrix (the radius from the same hand-derived matrix, built here again).
     fn wilson_spectral(theta: f64, dt: f64) -> (f64, f64) {
         let w = 2.0 * PI;
         let tau = theta * dt;
@@ -536,12 +573,12 @@ mod tests {
             let u1 = u + dt * v + dt * dt / 6.0 * (a1 + 2.0 * acc);
             a.set_column(j, &nalgebra::Vector3::new(u1, v1, a1));
         }
-        let ev = a.complex_eigenvalues();
-        let lam = ev
+        let rho = a
+            .complex_eigenvalues()
             .iter()
-            .max_by(|x, y| x.im.abs().total_cmp(&y.im.abs()))
-            .unwrap();
-        (2.0 * PI * dt / lam.im.atan2(lam.re).abs() - 1.0, lam.norm())
+            .map(|l| l.norm())
+            .fold(0.0, f64::max);
+        (period_elongation(Scheme::WilsonTheta { theta }, dt), rho)
     }
 
     #[test]
@@ -558,6 +595,7 @@ mod tests {
         let mut last = (0.0, 0.0);
         for r in [0.01, 0.05, 0.1] {
             let pe_nm = measured_period(Scheme::NewmarkAverage, r, 40) - 1.0;
+            assert!((period_elongation(Scheme::NewmarkAverage, r) - nm_theory(r)).abs() < 1e-12);
             assert!(
                 (pe_nm - nm_theory(r)).abs() < 2e-4,
                 "Newmark Δt/T={r}: {pe_nm} vs {}",

@@ -18,6 +18,7 @@ use crate::vbi::beam::Beam;
 use crate::vbi::coupled::{BridgeModes, ContactSnapshot, CoupledParameters, CoupledSystem};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::environment::Environment;
+use crate::vbi::integrate;
 use crate::vbi::road::RoadProfile;
 use crate::vbi::sensors::{SensorModel, SensorNoise};
 use crate::vbi::vehicle::VehicleModel;
@@ -52,6 +53,51 @@ impl CrossingSetup {
                 site.sample_rate_hz,
             ),
         })
+    }
+}
+
+/// How faithfully the time integration reproduces one integrated bridge mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModeAccuracy {
+    /// Mode number, 1-based.
+    pub mode: usize,
+    /// The FE model's frequency of the mode (healthy bridge, reference temperature), Hz.
+    pub frequency_hz: f64,
+    /// Internal steps per period of the mode, T/Δt.
+    pub steps_per_period: f64,
+    /// Period elongation T̄/T − 1 of the scheme at that step ([`integrate::period_elongation`]):
+    /// the integrated mode rings at f/(1 + elongation).
+    pub period_elongation: f64,
+}
+
+impl CrossingSetup {
+    /// The accuracy of every mode that is integrated dynamically (below the quasi-static cutoff)
+    /// at the loaded step (`substeps` per output sample): docs/physics-vbi.md §5 tabulates it
+    /// for the shipped sites.
+    pub fn mode_accuracy(&self) -> Vec<ModeAccuracy> {
+        let p = &self.params;
+        let dt = p.dt_out_s / f64::from(p.substeps.max(1));
+        let scheme = match p.scheme {
+            crate::config::simulator::IntegrationScheme::WilsonTheta => {
+                integrate::Scheme::WilsonTheta { theta: p.theta }
+            }
+            crate::config::simulator::IntegrationScheme::NewmarkAverage => {
+                integrate::Scheme::NewmarkAverage
+            }
+        };
+        self.modes
+            .omega2
+            .iter()
+            .map(|w2| w2.sqrt() / std::f64::consts::TAU)
+            .enumerate()
+            .filter(|(_, f)| *f < p.dynamic_cutoff_hz)
+            .map(|(k, f)| ModeAccuracy {
+                mode: k + 1,
+                frequency_hz: f,
+                steps_per_period: 1.0 / (f * dt),
+                period_elongation: integrate::period_elongation(scheme, f * dt),
+            })
+            .collect()
     }
 }
 
@@ -556,7 +602,7 @@ impl<I: Iterator<Item = VehicleTruth>> Iterator for Simulator<I> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::simulator::Scheme;
+    use crate::config::simulator::IntegrationScheme as Scheme;
     use crate::model::{G, VehicleKind};
 
     /// A class-A-like road: ISO 8608 synthesis (G_d(n0) = 16e-6 m³, w = 2, 0.05–5 cycle/m),
@@ -889,6 +935,86 @@ mod tests {
             let x15 = &r.channels[site.channel_index(15).unwrap()];
             assert!(peak(x15) < 0.5 * peak(&r.channels[site.channel_index(7).unwrap()]));
         }
+    }
+
+    /// The accuracy of each integrated mode at the default 4 substeps (docs/physics-vbi.md §5):
+    /// the 6 m deck's mode 2 (131.8 Hz, 15.5 steps per period at 2048 Hz) rings 2.9 % low under
+    /// Wilson-θ (the figure measured by a stepped free vibration in issue 13), mode 1 0.2 %;
+    /// eight substeps bring mode 2 to 0.76 % (second order: about ×4 per halving of Δt).
+    #[test]
+    fn mode_accuracy_of_the_default_step() {
+        let site = Site::default_site();
+        let s = setup(&site, false);
+        let acc = s.mode_accuracy();
+        assert_eq!(acc.len(), 2, "{acc:?}");
+        assert!((acc[0].frequency_hz - 32.9).abs() < 0.1, "{acc:?}");
+        assert!((acc[1].frequency_hz - 131.8).abs() < 0.2, "{acc:?}");
+        assert!((acc[1].steps_per_period - 2048.0 / 131.8).abs() < 0.05);
+        assert!(acc[0].period_elongation > 0.0015 && acc[0].period_elongation < 0.0025);
+        assert!((acc[1].period_elongation - 0.029).abs() < 0.001, "{acc:?}");
+        let mut s8 = s.clone();
+        s8.params.substeps = 8;
+        let pe8 = s8.mode_accuracy()[1].period_elongation;
+        let ratio = acc[1].period_elongation / pe8;
+        // Second order tends to ×4; at 15 steps per period the higher terms still show.
+        assert!(ratio > 3.5 && ratio < 4.2, "{pe8} ratio {ratio}");
+        for a in &acc {
+            eprintln!(
+                "default site mode {}: {:.2} Hz, {:.1} steps/period, elongation {:.3} %",
+                a.mode,
+                a.frequency_hz,
+                a.steps_per_period,
+                100.0 * a.period_elongation
+            );
+        }
+        let lab = Site::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/lab-beam.toml"
+        ))
+        .unwrap();
+        let roads = crate::vbi::road::lane_profiles(&lab, 1).unwrap();
+        for a in CrossingSetup::new(&lab, roads).unwrap().mode_accuracy() {
+            eprintln!(
+                "lab beam mode {}: {:.2} Hz, {:.1} steps/period, elongation {:.3} %",
+                a.mode,
+                a.frequency_hz,
+                a.steps_per_period,
+                100.0 * a.period_elongation
+            );
+        }
+    }
+
+    /// The lab beam's traffic is seed-004's model vehicle, not trucks: every generated vehicle
+    /// weighs 21.35 kg on a 0.4 m wheelbase (Table 2), and its crossing keeps the mid-span
+    /// accelerometer inside its ±1 g range (Kyowa AS-1GB) and the mid-span deflection near
+    /// the closed form P·L³/(48·E·I) = 209.4 N × 5.4³ m³ / (48 × 226 GPa × 5.77e-7 m⁴) = 5.27 mm
+    /// of the whole weight at mid-span (the deflection of the moving pair can only be smaller,
+    /// the dynamic amplification at 0.93 m/s being a few per cent). A 6–16 t truck gave metres.
+    #[test]
+    fn lab_beam_plays_the_model_vehicle() {
+        let site = Site::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/lab-beam.toml"
+        ))
+        .unwrap();
+        let mut traffic = crate::vbi::traffic::TrafficGenerator::new(&site, 3).unwrap();
+        let t = traffic.next().unwrap();
+        assert_eq!(t.kind, VehicleKind::LabModel);
+        let w: f64 = t.axle_loads_n.iter().sum();
+        assert!((w - 21.35 * crate::model::G).abs() < 1e-9, "{w} N");
+        assert_eq!(t.spacings_m, vec![0.4]);
+        let roads = crate::vbi::road::lane_profiles(&site, 1).unwrap();
+        let setup = CrossingSetup::new(&site, roads).unwrap();
+        let r = simulate_crossing(&site, &setup, &t, 0.5).unwrap();
+        let acc = &r.channels[site.channel_index(1).unwrap()];
+        let a_max = peak(acc);
+        assert!(a_max > 0.0 && a_max < crate::model::G, "{a_max} m/s²");
+        let closed = 21.35 * crate::model::G * 5.4f64.powi(3) / (48.0 * 226e9 * 5.77e-7);
+        assert!((closed - 5.27e-3).abs() < 0.01e-3, "{closed}");
+        let d_max = peak(&r.midspan_deflection_m);
+        // Two loads 0.4 m apart straddling mid-span: static 0.987 of the single-load figure
+        // (hand calculation with the Table 2 load split); ±10 % covers the dynamics.
+        assert!(d_max > 0.85 * closed && d_max < 1.1 * closed, "{d_max} m");
     }
 
     /// Every vehicle the traffic generator makes (Šentvid mix: 11, 12, 22, 113; loaded and

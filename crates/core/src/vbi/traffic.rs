@@ -28,7 +28,7 @@ use crate::vbi::road::mix_seed;
 pub enum TrafficError {
     #[error("traffic configuration is invalid: {}", .0.join("; "))]
     Invalid(Vec<String>),
-    #[error("unknown vehicle class '{0}' (expected 11, 12, 22 or 113)")]
+    #[error("unknown vehicle class '{0}' (expected 11, 12, 22, 113 or lab)")]
     UnknownClass(String),
     #[error("the site has no lanes")]
     NoLanes,
@@ -41,6 +41,7 @@ pub fn kind_for_class(class: &str) -> Result<VehicleKind, TrafficError> {
         "12" => Ok(VehicleKind::Rigid3),
         "22" => Ok(VehicleKind::Rigid4),
         "113" => Ok(VehicleKind::Artic5),
+        "lab" => Ok(VehicleKind::LabModel),
         other => Err(TrafficError::UnknownClass(other.to_string())),
     }
 }
@@ -150,6 +151,27 @@ impl ClassModel {
                     TruncNormal::new(1.35, 0.04, 1.25, 1.45),
                 ],
             },
+            // seed-004 Table 2: 21.35 kg on a 0.4 m wheelbase, every vehicle the same; the axle
+            // loads split as the springs do (k₂/(k₁+k₂) of the weight on the front axle when
+            // the CG sits where bounce and pitch decouple, `vehicle::seed004_lab_vehicle`).
+            VehicleKind::LabModel => {
+                let gvw_t = crate::vbi::vehicle::SEED004_MASS_KG / 1e3;
+                let (k1, k2) = crate::vbi::vehicle::SEED004_V1_SPRINGS_N_PER_M;
+                let steer_t = gvw_t * k1 / (k1 + k2);
+                let d = crate::vbi::vehicle::SEED004_WHEELBASE_M;
+                Self {
+                    kind,
+                    empty_gvw_t: (gvw_t, 0.0),
+                    loaded_gvw_t: (gvw_t, 0.0),
+                    loaded_share: 1.0,
+                    gvw_range_t: [gvw_t, gvw_t],
+                    steer_t: (steer_t, steer_t, 0.0),
+                    rest_shares_empty: vec![1.0],
+                    rest_shares_loaded: vec![1.0],
+                    share_cov: 0.0,
+                    spacings_m: vec![TruncNormal::new(d, 0.0, d, d)],
+                }
+            }
             VehicleKind::Rigid2
             | VehicleKind::HalfCar
             | VehicleKind::TwoQuarterCars
@@ -181,8 +203,14 @@ impl ClassModel {
             self.empty_gvw_t
         };
         let gvw = TruncNormal::new(m, s, self.gvw_range_t[0], self.gvw_range_t[1]).sample(rng);
-        let phi = ((gvw - self.empty_gvw_t.0) / (self.loaded_gvw_t.0 - self.empty_gvw_t.0))
-            .clamp(0.0, 1.0);
+        // The load fraction φ; a class whose empty and loaded means coincide (the lab vehicle)
+        // is always "loaded".
+        let span_t = self.loaded_gvw_t.0 - self.empty_gvw_t.0;
+        let phi = if span_t > 0.0 {
+            ((gvw - self.empty_gvw_t.0) / span_t).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
         let (se, sl, ss) = self.steer_t;
         let steer = TruncNormal::new(se + phi * (sl - se), ss, 0.15 * gvw, 0.6 * gvw).sample(rng);
         let rest = gvw - steer;

@@ -303,6 +303,9 @@ impl VehicleModel {
                 t.id, t.axle_loads_n, t.spacings_m
             )));
         }
+        if t.kind == VehicleKind::LabModel {
+            return lab_model_from_truth(t);
+        }
         let d = t.axle_offsets_m();
         let w = &t.axle_loads_n;
         // Per-axle parameters, the unsprung mass capped so the suspension carries a preload.
@@ -312,7 +315,8 @@ impl VehicleModel {
                     VehicleKind::QuarterCar | VehicleKind::TwoQuarterCars => {
                         AxleParameters::QUARTER_CAR
                     }
-                    VehicleKind::HalfCar => {
+                    // (a LabModel was built above; it shares the half-car's two-axle layout)
+                    VehicleKind::HalfCar | VehicleKind::LabModel => {
                         if i == 0 {
                             AxleParameters::HALF_CAR_FRONT
                         } else {
@@ -366,6 +370,7 @@ impl VehicleModel {
                 fifth_wheel: None,
             },
             VehicleKind::HalfCar
+            | VehicleKind::LabModel
             | VehicleKind::Rigid2
             | VehicleKind::Rigid3
             | VehicleKind::Rigid4 => {
@@ -478,6 +483,34 @@ impl VehicleModel {
 
 /// Wheelbase of seed-004's lab vehicles, m (Table 2).
 pub const SEED004_WHEELBASE_M: f64 = 0.4;
+/// Mass of seed-004's lab vehicles, kg (Table 2; V1 and V2 alike).
+pub const SEED004_MASS_KG: f64 = 21.35;
+/// Pitch inertia of seed-004's lab vehicles, kg·m² (Table 2, whose unit "kg m⁴" is a typo).
+pub const SEED004_PITCH_INERTIA_KG_M2: f64 = 0.38;
+/// Front and rear spring stiffness of seed-004's vehicle V1, N/m (Table 2).
+pub const SEED004_V1_SPRINGS_N_PER_M: (f64, f64) = (2546.0, 4341.5);
+
+/// The model of a [`VehicleKind::LabModel`] truth: seed-004's V1, whose weight and load split
+/// are fixed by Table 2; a truth that says otherwise is refused rather than silently re-weighed.
+fn lab_model_from_truth(t: &VehicleTruth) -> Result<VehicleModel, VbiError> {
+    let (k1, k2) = SEED004_V1_SPRINGS_N_PER_M;
+    let w = SEED004_MASS_KG * crate::model::G;
+    let want = [w * k1 / (k1 + k2), w * k2 / (k1 + k2)];
+    let fits = t
+        .axle_loads_n
+        .iter()
+        .zip(want)
+        .all(|(a, b)| (a - b).abs() <= 1e-6 * w)
+        && (t.spacings_m[0] - SEED004_WHEELBASE_M).abs() <= 1e-9;
+    if !fits {
+        return Err(VbiError::Vehicle(format!(
+            "vehicle {}: the lab model vehicle (seed-004 V1) has axle loads {want:.3?} N and a \
+             {SEED004_WHEELBASE_M} m wheelbase, got {:?} N and {:?} m",
+            t.id, t.axle_loads_n, t.spacings_m
+        )));
+    }
+    Ok(seed004_lab_vehicle(k1, k2)?.0)
+}
 
 /// seed-004 Table 2 lab vehicle: a rigid body (m = 21.35 kg, I = 0.38 kg·m², d = 0.4 m) on two
 /// springs `k1` (front) and `k2` (rear) that act on the beam directly, with the CG where bounce
@@ -489,7 +522,7 @@ pub fn seed004_lab_vehicle(
 ) -> Result<(VehicleModel, f64), VbiError> {
     let (k1, k2) = (k1_n_per_m, k2_n_per_m);
     let a1 = k2 * SEED004_WHEELBASE_M / (k1 + k2);
-    let w = 21.35 * crate::model::G;
+    let w = SEED004_MASS_KG * crate::model::G;
     let spring = |k| AxleParameters {
         unsprung_mass_kg: 0.0,
         suspension_stiffness_n_per_m: 0.0,
@@ -499,8 +532,8 @@ pub fn seed004_lab_vehicle(
     let model = VehicleBuilder {
         kind: VehicleKind::HalfCar,
         bodies: vec![BodySpec {
-            mass_kg: 21.35,
-            pitch_inertia_kg_m2: Some(0.38),
+            mass_kg: SEED004_MASS_KG,
+            pitch_inertia_kg_m2: Some(SEED004_PITCH_INERTIA_KG_M2),
             cg_offset_m: a1,
         }],
         axles: vec![
