@@ -39,6 +39,7 @@
 //!    neighbours. The peak belongs to the first axle; with several axles each gives one and
 //!    the strongest wins (the caller knows the axle offsets).
 
+pub use crate::signal::stats::robust_sigma;
 use serde::{Deserialize, Serialize};
 
 use super::{AnalysisError, Crossing};
@@ -137,28 +138,6 @@ pub struct DamageAnalysis {
     pub imfs: Vec<Vec<f64>>,
     /// Sample rate, Hz.
     pub fs_hz: f64,
-}
-
-/// Median of a non-empty slice (copied and sorted).
-fn median(x: &[f64]) -> f64 {
-    let mut v = x.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
-/// 1.4826·MAD: the standard deviation of Gaussian data, robust to a few outliers.
-pub fn robust_sigma(x: &[f64]) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    let m = median(x);
-    let dev: Vec<f64> = x.iter().map(|v| (v - m).abs()).collect();
-    1.4826 * median(&dev)
 }
 
 /// Run seed-003's locator on acceleration `acc` sampled at `fs_hz` (module docs).

@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::stats::quantile_sorted;
+use crate::signal::stats::quantile_sorted;
 
 /// Bin edges, °C, increasing; bin i is [edges[i], edges[i+1]), the last bin closed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

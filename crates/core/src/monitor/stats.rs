@@ -340,18 +340,6 @@ pub fn fit_line(points: &[(f64, f64)]) -> Option<LineFit> {
     })
 }
 
-/// The `q`-quantile (0 ≤ q ≤ 1) of sorted values, linear interpolation between order statistics
-/// (Hyndman–Fan type 7, the default of R and NumPy).
-pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let h = (sorted.len() - 1) as f64 * q.clamp(0.0, 1.0);
-    let lo = h.floor() as usize;
-    let hi = (lo + 1).min(sorted.len() - 1);
-    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -619,14 +607,5 @@ mod tests {
         assert!((f.slope - 0.5).abs() < 1e-14);
         assert!((f.intercept - 1.0).abs() < 1e-14);
         assert!((f.r_squared - 0.25).abs() < 1e-14);
-    }
-
-    #[test]
-    fn quantiles_type7() {
-        // 1..=10: q = 0.25 → h = 2.25 → 3 + 0.25·1 = 3.25 (NumPy's default gives the same).
-        let v: Vec<f64> = (1..=10).map(f64::from).collect();
-        assert_eq!(quantile_sorted(&v, 0.25), Some(3.25));
-        assert_eq!(quantile_sorted(&v, 0.0), Some(1.0));
-        assert_eq!(quantile_sorted(&v, 1.0), Some(10.0));
     }
 }

@@ -17,6 +17,7 @@
 //! - [`spectrum`]: one-sided amplitude spectrum and PSD with a window and zero padding, Welch PSD,
 //!   interpolated spectral peaks.
 //! - [`modal`]: natural frequency and damping of a free vibration (FFT peak, damped-sinusoid fit).
+//! - [`stats`]: median, quantiles, the robust σ (1.4826·MAD), relative errors.
 //! - [`hilbert`]: analytic signal, instantaneous amplitude and frequency.
 //! - [`butter`]: zero-phase Butterworth band-pass (`filtfilt`).
 //! - [`emd`]: empirical mode decomposition and seed-003's period moving-average pre-filter.
@@ -35,6 +36,7 @@ pub mod peaks;
 pub mod savgol;
 pub mod special;
 pub mod spectrum;
+pub mod stats;
 pub mod xcorr;
 
 use thiserror::Error;

@@ -3,7 +3,7 @@
 //! The monitoring room tracks the bridge's first natural frequency (and its damping) from the
 //! free vibration after a vehicle leaves. Two estimators:
 //!
-//! 1. [`fft_natural_frequency`]: the interpolated peak of the Hann-windowed, zero-padded
+//! 1. [`dominant_frequency`](super::spectrum::dominant_frequency): the interpolated peak of the Hann-windowed, zero-padded
 //!    amplitude spectrum (fast, robust, but biased by damping and the window for short records).
 //! 2. [`fit_damped_sinusoid`]: a Levenberg–Marquardt least-squares fit of
 //!    `y(t) = e^{−σt}·(B cos ω_d t + C sin ω_d t) + c` (equivalently
@@ -13,18 +13,8 @@
 
 use nalgebra::{Matrix3, Matrix5, Vector3, Vector5};
 
-use super::spectrum::{SpectralPeak, SpectrumParams, amplitude_spectrum};
+use super::spectrum::dominant_frequency;
 use super::{Result, SignalError, check_finite, check_len, check_rate};
-
-/// Natural-frequency estimate from the interpolated FFT peak in `[f_lo_hz, f_hi_hz]`.
-pub fn fft_natural_frequency(
-    x: &[f64],
-    fs_hz: f64,
-    f_lo_hz: f64,
-    f_hi_hz: f64,
-) -> Result<SpectralPeak> {
-    amplitude_spectrum(x, fs_hz, SpectrumParams::default())?.peak(f_lo_hz, f_hi_hz)
-}
 
 /// Settings of the damped-sinusoid fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,7 +121,7 @@ pub fn fit_damped_sinusoid(
     check_len("fit_damped_sinusoid", x, 16)?;
     check_finite(x)?;
     let dt = 1.0 / fs_hz;
-    let start = fft_natural_frequency(x, fs_hz, params.band_hz.0, params.band_hz.1)?;
+    let start = dominant_frequency(x, fs_hz, params.band_hz.0, params.band_hz.1)?;
     let omega0 = 2.0 * std::f64::consts::PI * start.freq_hz;
     let degenerate = || SignalError::InvalidParameter {
         name: "x",
@@ -288,7 +278,7 @@ mod tests {
                 "seed {seed}: {f:?}"
             );
             // The FFT estimate is within a padded bin (0.25 Hz) too.
-            let p = fft_natural_frequency(&x, fs, 10.0, 100.0).unwrap();
+            let p = dominant_frequency(&x, fs, 10.0, 100.0).unwrap();
             assert!((p.freq_hz - 32.9).abs() < 0.25, "seed {seed}: {p:?}");
         }
     }
