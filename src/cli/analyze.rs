@@ -1,8 +1,9 @@
 //! `bridgewatch analyze`: the time–frequency and EMD analysis of one recorded event.
 //!
-//! Reads a recording, finds its events with the B-WIM engine, picks one (`--event N`, the N-th
+//! Reads a recording, finds its events with the B-WIM engine (`harness::weigh_each`), picks one (`--event N`, the N-th
 //! weighed vehicle from 0, or `--time`, the vehicle nearest to that time) and writes what
-//! [`crate::analysis::analyze_signals`] makes of its acceleration: `analysis.json` (the
+//! [`crate::harness::analysis_for`] (the site's model frequency, then
+//! [`crate::analysis::analyze_signals`]) makes of its acceleration: `analysis.json` (the
 //! [`EventAnalysis`]) and three SVG plots — `cwt.svg` (the energy-normalised CWT map with its
 //! ridge), `imfs.svg` (the period-averaged acceleration and its IMFs) and `acceleration.svg`
 //! (the acceleration with the damage-location marker). [`write_outputs`] is the part a caller
@@ -11,6 +12,7 @@
 use anyhow::{Context, bail};
 use clap::Args;
 use plotters::prelude::*;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use crate::analysis::EventAnalysis;
@@ -38,13 +40,13 @@ pub struct AnalyzeArgs {
     pub out: PathBuf,
 }
 
-/// The analysis of one event of `site` (see [`crate::analysis::site::analysis_for`]).
+/// The analysis of one event of `site` (see [`crate::harness::analysis_for`]).
 pub fn analysis_for(
     site: &Site,
     record: &VehicleRecord,
     signals: &EventSignals,
 ) -> anyhow::Result<EventAnalysis> {
-    crate::analysis::analysis_for(site, record, signals)
+    crate::harness::analysis_for(site, record, signals)
         .map_err(|e| anyhow::anyhow!("analysing the event at {} ns: {e}", record.time_ns))
 }
 
@@ -88,36 +90,43 @@ fn find_event(site: &Site, args: &AnalyzeArgs) -> anyhow::Result<(VehicleRecord,
     let want = args.event.unwrap_or(0);
     let mut seen = 0usize;
     let mut best: Option<(i64, VehicleRecord, EventSignals)> = None;
-    let mut take = |out: Vec<WimOutput>| -> Option<(VehicleRecord, EventSignals)> {
-        for o in out {
-            if let WimOutput::Vehicle { record, signals } = o {
-                match args.time {
-                    Some(t) => {
-                        let d = (record.time_ns - t).abs();
-                        if best.as_ref().is_none_or(|b| d < b.0) {
-                            best = Some((d, *record, *signals));
-                        }
+    let mut found: Option<(VehicleRecord, EventSignals)> = None;
+    let mut bad = None;
+    let blocks = src.by_ref().map_while(|item| match item {
+        Ok(item) => Some(item),
+        Err(e) => {
+            bad = Some(e);
+            None
+        }
+    });
+    let blocks = blocks.filter_map(|item| match item {
+        SourceItem::Block(b) => Some(b),
+        _ => None,
+    });
+    let _ = crate::harness::weigh_each(&mut engine, blocks, |o| {
+        if let WimOutput::Vehicle { record, signals } = o {
+            match args.time {
+                Some(t) => {
+                    let d = (record.time_ns - t).abs();
+                    if best.as_ref().is_none_or(|b| d < b.0) {
+                        best = Some((d, *record, *signals));
                     }
-                    None => {
-                        if seen == want {
-                            return Some((*record, *signals));
-                        }
-                        seen += 1;
+                }
+                None => {
+                    if seen == want {
+                        found = Some((*record, *signals));
+                        return ControlFlow::Break(());
                     }
+                    seen += 1;
                 }
             }
         }
-        None
-    };
-    for item in src.by_ref() {
-        let item = item.context("reading the recording")?;
-        if let SourceItem::Block(b) = item
-            && let Some(found) = take(engine.push_block(&b))
-        {
-            return Ok(found);
-        }
+        ControlFlow::Continue(())
+    });
+    if let Some(e) = bad {
+        return Err(anyhow::Error::new(e).context("reading the recording"));
     }
-    if let Some(found) = take(engine.flush()) {
+    if let Some(found) = found {
         return Ok(found);
     }
     if let Some((_, r, s)) = best {

@@ -1,5 +1,6 @@
 //! `bridgewatch calibrate`: influence lines from a recording of calibration trucks whose axle
-//! loads and spacings are known (the simulator's `--calibration N` run records their truth).
+//! loads and spacings are known (the simulator's `--calibration N` run records their truth),
+//! by `harness::calibrate`.
 
 use std::path::PathBuf;
 
@@ -10,7 +11,8 @@ use crate::config::Site;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::model::{Block, SourceItem, VehicleTruth};
 use crate::store::{CalibrationMeta, Store};
-use crate::wim::calibrate::{CalibrationMethod, calibrate};
+use crate::harness::calibrate;
+use crate::wim::calibrate::CalibrationMethod;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Method {

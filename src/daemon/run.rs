@@ -463,13 +463,12 @@ async fn write_batch(
     while recent_truths.len() > 256 {
         recent_truths.pop_front();
     }
+    let keys: Vec<(u8, i64)> = batch.vehicles.iter().map(|(r, _)| (r.lane, r.time_ns)).collect();
+    let known: Vec<(u8, i64)> = recent_truths.iter().map(|&(_, l, t)| (l, t)).collect();
+    for (ri, ti) in crate::harness::match_keys(&keys, &known) {
+        batch.vehicles[ri].0.truth_id = Some(recent_truths[ti].0);
+    }
     for (record, _) in &mut batch.vehicles {
-        if let Some((id, _, _)) = recent_truths
-            .iter()
-            .find(|(_, lane, t)| *lane == record.lane && (t - record.time_ns).abs() < NS_PER_S / 5)
-        {
-            record.truth_id = Some(*id);
-        }
         let outcome = monitor.push(record);
         for e in outcome.alarms {
             let state = match e.state {

@@ -1,10 +1,10 @@
 //! Issue 3's acceptance figures for the B-WIM engine on REAL simulator output.
 //!
 //! The chain is the product's: `vbi::traffic::calibration_run` (ten known 5-axle trucks and one
-//! 2-axle, in every lane) → `vbi::sim::Simulator` → `wim::calibrate::calibrate` (influence lines), then
+//! 2-axle, in every lane) → `vbi::sim::Simulator` → `harness::calibrate` (influence lines), then
 //! single-presence default-site traffic (ISO 8608 class A road, 2- to 5-axle trucks, sensor
-//! noise, both lanes) → `WimEngine` with those lines → `wim::evaluate::evaluate`. The wim room may
-//! not depend on vbi, so the glue lives here. `cargo test --test wim_simulator -- --nocapture`
+//! noise, both lanes) → `WimEngine` with those lines (`harness::weigh`) → `wim::evaluate::evaluate`.
+//! The wim room may not depend on vbi; the glue is the harness's, the fixed road is set up here. `cargo test --test wim_simulator -- --nocapture`
 //! prints the reports quoted in docs/wim.md.
 
 use bridgewatch_core::config::Site;
@@ -16,10 +16,10 @@ use bridgewatch_core::vbi::damage::DamageSchedule;
 use bridgewatch_core::vbi::road::lane_profiles;
 use bridgewatch_core::vbi::sim::Simulator;
 use bridgewatch_core::vbi::traffic::{TrafficGenerator, calibration_run};
-use bridgewatch_core::wim::calibrate::{self, CalibrationMethod};
-use bridgewatch_core::wim::engine::match_truth;
+use bridgewatch_core::harness::{self, Signals, match_truth};
+use bridgewatch_core::wim::Calibration;
+use bridgewatch_core::wim::calibrate::CalibrationMethod;
 use bridgewatch_core::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
-use bridgewatch_core::wim::{Calibration, WimEngine, WimOutput};
 
 /// The default site on an ISO 8608 class A road with single-presence traffic at `vpd` vehicles a
 /// day (high, so that a short run holds a few hundred trucks).
@@ -71,7 +71,7 @@ fn calibrated(site: &Site, n: usize, seed: u64) -> Calibration {
     let last = trucks.last().unwrap().arrival_ns;
     let dur = (last - start) as f64 / NS_PER_S as f64 + 6.0;
     let (blocks, truths) = simulate(site, seed, trucks.into_iter(), dur);
-    calibrate::calibrate(site, &blocks, &truths, CalibrationMethod::Matrix, "test")
+    harness::calibrate(site, &blocks, &truths, CalibrationMethod::Matrix, "test")
         .expect("calibration")
 }
 
@@ -81,21 +81,8 @@ fn weigh(
     cal: Option<Calibration>,
     blocks: &[Block],
 ) -> (Vec<VehicleRecord>, Vec<RejectedEvent>) {
-    let mut e = WimEngine::new(site, cal).expect("engine");
-    let mut out = Vec::new();
-    for b in blocks {
-        out.extend(e.push_block(b));
-    }
-    out.extend(e.flush());
-    let mut recs = Vec::new();
-    let mut rej = Vec::new();
-    for o in out {
-        match o {
-            WimOutput::Vehicle { record, .. } => recs.push(*record),
-            WimOutput::Rejected(r) => rej.push(r),
-        }
-    }
-    (recs, rej)
+    let w = harness::weigh(site, cal, blocks, Signals::Drop).expect("engine");
+    (w.records, w.rejected)
 }
 
 /// The whole chain: calibration from `calib_trucks` trucks (seed `calib_seed`), then
@@ -145,7 +132,7 @@ fn weigh_and_evaluate(
 /// Print every matched truck whose detected axle count differs from its truth (class, speed,
 /// GVW, detected vs true spacings): the failure modes behind the axle-count figure.
 fn print_axle_count_misses(recs: &[VehicleRecord], truths: &[VehicleTruth]) {
-    for (ri, ti) in match_truth(recs, truths, NS_PER_S / 5) {
+    for (ri, ti) in match_truth(recs, truths) {
         let (r, t) = (&recs[ri], &truths[ti]);
         if r.axle_count() != t.axle_loads_n.len() {
             println!(

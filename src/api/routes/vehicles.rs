@@ -280,7 +280,7 @@ pub async fn analysis(
     let site = st.site.clone();
     // A few milliseconds of numeric work: off the async workers.
     let out = tokio::task::spawn_blocking(move || {
-        crate::analysis::analysis_for(&site, &vehicle.record, &signals)
+        crate::harness::analysis_for(&site, &vehicle.record, &signals)
     })
     .await
     .map_err(|e| ApiError::Internal(format!("the analysis task failed: {e}")))?;

@@ -1,28 +1,17 @@
 //! The analysis of one event of a configured site: the settings that follow from the site (the
-//! empty-bridge first frequency of its model, the position of the lane's acceleration source)
-//! and the one call that `bridgewatch analyze` and the API's `/vehicles/{id}/analysis` share.
+//! sample rate, the span, the position of the lane's acceleration source) around the empty
+//! bridge's first frequency, which the caller states. The analysis builds no bridge model: the
+//! frequency comes from whoever has one (`harness::analysis_for` takes it from the simulator's
+//! beam; `bridgewatch analyze` and the API's `/vehicles/{id}/analysis` call that).
 
 use crate::config::Site;
 use crate::model::{EventSignals, VehicleRecord};
-use crate::vbi::beam::Beam;
 
 use super::{AnalysisError, AnalysisParams, EventAnalysis, analyze_signals};
 
-/// The empty-bridge first frequency of the site's model and the analysis settings around it.
-pub fn params_for_site(site: &Site) -> Result<AnalysisParams, AnalysisError> {
-    let model = |reason: String| AnalysisError::Site(format!("bridge model: {reason}"));
-    let beam = Beam::new(&site.bridge, None).map_err(|e| model(e.to_string()))?;
-    let modal = beam
-        .modal(1.0, site.bridge.damping_ratio, site.bridge.damping_modes)
-        .map_err(|e| model(e.to_string()))?;
-    let f1 = *modal
-        .frequencies_hz()
-        .first()
-        .ok_or_else(|| model("no mode".into()))?;
-    Ok(AnalysisParams::for_bridge(
-        f1,
-        f64::from(site.sample_rate_hz),
-    ))
+/// The analysis settings of `site` around its empty-bridge first frequency `first_hz`.
+pub fn params_for_site(site: &Site, first_hz: f64) -> AnalysisParams {
+    AnalysisParams::for_bridge(first_hz, f64::from(site.sample_rate_hz))
 }
 
 /// Position of the lane's acceleration source channel (where the analysed signal comes from).
@@ -50,13 +39,15 @@ pub fn sensor_x_m(site: &Site, lane: u8) -> Result<f64, AnalysisError> {
     Ok(ch.x_m)
 }
 
-/// The analysis of one event of `site` (the same call for a recording, the database or the API).
+/// The analysis of one event of `site` whose empty bridge's first frequency is `first_hz` (the
+/// same call for a recording, the database or the API).
 pub fn analysis_for(
     site: &Site,
+    first_hz: f64,
     record: &VehicleRecord,
     signals: &EventSignals,
 ) -> Result<EventAnalysis, AnalysisError> {
-    let params = params_for_site(site)?;
+    let params = params_for_site(site, first_hz);
     let x_s = sensor_x_m(site, record.lane)?;
     analyze_signals(signals, record, site.bridge.length_m(), x_s, &params)
 }

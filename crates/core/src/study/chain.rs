@@ -1,19 +1,17 @@
 //! The product's weighing chain, in-process, for the paper studies: a list of vehicles →
 //! `vbi::sim::Simulator` (blocks with sensor noise) → `wim::WimEngine` with given influence lines
-//! → records matched to their truths. Shared by `bias` and `stiffness` so both weigh exactly as
-//! the daemon does, and by their tests; plus the small statistics (mean, std, least-squares line)
-//! the reports need.
+//! → records matched to their truths, each step the [`crate::harness`]'s. Shared by `bias` and
+//! `stiffness` so both weigh exactly as the daemon does, and by their tests; plus the seed-000
+//! setups (isothermal deck, global loss, spaced vehicles) and the small statistics (mean, std,
+//! least-squares line) the reports need.
 
 use crate::config::Site;
 use crate::config::simulator::{DamageKind, DamageScenario};
+use crate::harness::{self, Signals, match_truth};
 use crate::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
 use crate::study::{Progress, StudyError};
 use crate::vbi::damage::DamageSchedule;
-use crate::vbi::sim::Simulator;
-use crate::wim::calibrate::{CalibrationMethod, calibrate};
-use crate::wim::engine::match_truth;
-use crate::wim::evaluate::EvaluateOptions;
-use crate::wim::{Calibration, WimEngine, WimOutput};
+use crate::wim::Calibration;
 
 /// The site as seed-000's simulations see it: the deck's modulus does not depend on temperature
 /// (the paper's simulations have no temperature; only the damage changes E).
@@ -52,35 +50,30 @@ pub fn spaced(site: &Site, mut truths: Vec<VehicleTruth>, gap_s: f64) -> Vec<Veh
 }
 
 /// Influence lines calibrated from `truths` (known loads) crossing the site's road on the healthy
-/// bridge, weighed by the engine's own calibration (`wim::calibrate`, matrix method); lanes
-/// without a vehicle stay uncalibrated. `harness::simulated_calibration` is this with the
-/// product's calibration trucks.
+/// bridge ([`harness::calibrate_vehicles`], matrix method); lanes without a vehicle stay
+/// uncalibrated. `harness::simulated_calibration` is this with the product's calibration trucks.
 pub fn calibrate_with(
     site: &Site,
     seed: u64,
     truths: Vec<VehicleTruth>,
 ) -> Result<Calibration, StudyError> {
-    let Some(last) = truths.last().map(|t| t.arrival_ns) else {
+    if truths.is_empty() {
         return Err(StudyError::Setup("calibration without vehicles".into()));
-    };
-    let tail_s = 6.0 + site.simulator.integration.free_vibration_s;
-    let sim = Simulator::new(site, seed, truths.into_iter(), DamageSchedule::new(&[]))?
-        .until_ns(last + (tail_s * NS_PER_S as f64) as i64);
-    let (mut blocks, mut seen) = (Vec::new(), Vec::new());
-    for item in sim {
-        match item {
-            SourceItem::Block(b) => blocks.push(b),
-            SourceItem::Truth(t) => seen.push(t),
-            SourceItem::Temperature(_) => {}
-        }
     }
-    Ok(calibrate(
+    Ok(harness::calibrate_vehicles(
         site,
-        &blocks,
-        &seen,
-        CalibrationMethod::Matrix,
+        seed,
+        truths,
+        tail_ns(site),
         "study",
     )?)
+}
+
+/// How long a chain run goes on after its last vehicle's arrival: its crossing and the free
+/// vibration, ns.
+fn tail_ns(site: &Site) -> i64 {
+    let tail_s = 6.0 + site.simulator.integration.free_vibration_s;
+    (tail_s * NS_PER_S as f64) as i64
 }
 
 /// What the chain made of a list of vehicles.
@@ -141,7 +134,7 @@ fn rel_pct(measured: f64, truth: f64) -> f64 {
 
 /// Simulate `truths` (arrival order, each in a known lane) with sensor noise seeded by `seed`
 /// under `damage`, weigh the blocks with `calibration`, and match records to truths by lane and
-/// time (±0.2 s, `EvaluateOptions::default`). One progress unit per vehicle simulated.
+/// time (`harness::match_truth`, ±0.2 s). One progress unit per vehicle simulated.
 pub fn run_chain(
     site: &Site,
     seed: u64,
@@ -150,46 +143,24 @@ pub fn run_chain(
     calibration: &Calibration,
     progress: &dyn Progress,
 ) -> Result<ChainRun, StudyError> {
-    let Some(last) = truths.last().map(|t| t.arrival_ns) else {
+    if truths.is_empty() {
         return Ok(ChainRun::default());
-    };
-    let tail_s = 6.0 + site.simulator.integration.free_vibration_s;
-    let sim = Simulator::new(site, seed, truths.into_iter(), damage)?
-        .until_ns(last + (tail_s * NS_PER_S as f64) as i64);
-    let mut engine = WimEngine::new(site, Some(calibration.clone()))?;
-    let mut seen = Vec::new();
-    let mut out = Vec::new();
-    for item in sim {
-        match item {
-            SourceItem::Block(b) => out.extend(engine.push_block(&b)),
-            SourceItem::Truth(t) => {
-                seen.push(t);
-                progress.advance(1);
-            }
-            SourceItem::Temperature(_) => {}
-        }
     }
-    out.extend(engine.flush());
-    let mut records = Vec::new();
-    let mut rejected = 0;
-    for o in out {
-        match o {
-            WimOutput::Vehicle { record, .. } => records.push(*record),
-            WimOutput::Rejected(_) => rejected += 1,
+    let sim = harness::simulate_vehicles(site, seed, truths, damage, tail_ns(site))?;
+    let counted = sim.inspect(|item| {
+        if let SourceItem::Truth(_) = item {
+            progress.advance(1);
         }
-    }
-    let pairs = match_truth(
-        &records,
-        &seen,
-        EvaluateOptions::default().match_tolerance_ns,
-    );
+    });
+    let w = harness::play(site, Some(calibration.clone()), counted, Signals::Drop)?;
+    let pairs = match_truth(&w.records, &w.truths);
     let run = ChainRun {
-        missed: seen.len() - pairs.len(),
-        unmatched: records.len() - pairs.len(),
-        rejected,
+        missed: w.truths.len() - pairs.len(),
+        unmatched: w.records.len() - pairs.len(),
+        rejected: w.rejected.len(),
         matched: pairs
             .iter()
-            .map(|&(ri, ti)| (seen[ti].clone(), records[ri].clone()))
+            .map(|&(ri, ti)| (w.truths[ti].clone(), w.records[ri].clone()))
             .collect(),
     };
     Ok(run)

@@ -43,6 +43,15 @@ pub enum StudyError {
     Other(String),
 }
 
+impl From<crate::harness::HarnessError> for StudyError {
+    fn from(e: crate::harness::HarnessError) -> Self {
+        match e {
+            crate::harness::HarnessError::Vbi(e) => Self::Vbi(e),
+            crate::harness::HarnessError::Wim(e) => Self::Wim(e),
+        }
+    }
+}
+
 /// Knobs every study understands; each study documents how it uses them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StudyOptions {

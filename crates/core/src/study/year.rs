@@ -32,15 +32,14 @@ use std::time::Instant;
 use super::{Figure, Progress, Report, Series, SeriesStyle, StudyError, StudyOptions};
 use crate::config::Site;
 use crate::config::simulator::DamageScenario;
-use crate::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
+use crate::model::{NS_PER_S, VehicleRecord, VehicleTruth};
 use crate::monitor::{Monitor, PushOutcome};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::road::{RoadProfile, mix_seed};
 use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::TrafficGenerator;
+use crate::harness::{self, Signals, match_truth};
 use crate::wim::calibrate::Calibration;
-use crate::wim::engine::match_truth;
-use crate::wim::{WimEngine, WimOutput};
 
 /// Idle time between two chunks' vehicles: from the last vehicle's departure plus the free
 /// vibration to the next approach start, s.
@@ -300,32 +299,18 @@ fn run_chunk(setup: &YearSetup, spec: &YearSpec, job: ChunkJob) -> Result<ChunkO
     .with_noise_seed(mix_seed(spec.seed, 0xC4_0000 + job.index))
     .skip_idle(spec.idle_margin_s)
     .until_ns(job.end_ns);
-    let mut engine = WimEngine::new(site, Some(setup.calibration.clone()))?;
-    let mut records = Vec::new();
-    let mut truths = Vec::new();
-    let absorb = |o: Vec<WimOutput>, records: &mut Vec<VehicleRecord>, rej: &mut u64| {
-        for x in o {
-            match x {
-                WimOutput::Vehicle { record, .. } => records.push(*record),
-                WimOutput::Rejected(_) => *rej += 1,
-            }
-        }
-    };
-    for item in sim.by_ref() {
-        match item {
-            SourceItem::Block(b) => {
-                out.blocks += 1;
-                let o = engine.push_block(&b);
-                absorb(o, &mut records, &mut out.rejected);
-            }
-            SourceItem::Truth(t) => truths.push(t),
-            SourceItem::Temperature(_) => {}
-        }
-    }
-    absorb(engine.flush(), &mut records, &mut out.rejected);
+    let w = harness::play(
+        site,
+        Some(setup.calibration.clone()),
+        &mut sim,
+        Signals::Drop,
+    )?;
+    out.blocks = w.blocks;
+    out.rejected = w.rejected.len() as u64;
     out.skipped_blocks = sim.skipped_blocks();
+    let (mut records, truths) = (w.records, w.truths);
     records.sort_by_key(|r| (r.time_ns, r.lane));
-    let pairs = match_truth(&records, &truths, NS_PER_S / 5);
+    let pairs = match_truth(&records, &truths);
     let mut matched: Vec<Option<usize>> = vec![None; records.len()];
     for (ri, ti) in pairs {
         matched[ri] = Some(ti);

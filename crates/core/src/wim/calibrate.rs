@@ -14,12 +14,15 @@
 //!
 //! The acceleration line is calibrated on derived acceleration ÷ v² (see [`super::accel`]). The
 //! result is a versioned JSON document ([`Calibration`]) with its metadata.
+//!
+//! The room fits lines to trucks it is given ([`speed_calibration`], then [`fit_lines`]); it
+//! neither runs the engine for a calibration nor matches records to trucks: that chain is
+//! `harness::calibrate`, so this file does not depend on the engine.
 
 use super::WimError;
-use super::engine::{WimEngine, WimOutput, match_truth};
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use crate::config::Site;
-use crate::model::{Block, EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
+use crate::model::{EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -325,27 +328,6 @@ pub fn calibrate_line(
     }
 }
 
-/// Records and signals of an engine run over `blocks`.
-fn run_engine(
-    site: &Site,
-    calibration: Option<Calibration>,
-    blocks: &[Block],
-) -> Result<(Vec<VehicleRecord>, Vec<EventSignals>), WimError> {
-    let mut engine = WimEngine::new(site, calibration)?;
-    let mut vehicles = Vec::new();
-    for b in blocks {
-        vehicles.extend(engine.push_block(b));
-    }
-    vehicles.extend(engine.flush());
-    Ok(vehicles
-        .into_iter()
-        .filter_map(|o| match o {
-            WimOutput::Vehicle { record, signals } => Some((*record, *signals)),
-            WimOutput::Rejected(_) => None,
-        })
-        .unzip())
-}
-
 /// Median of a non-empty list.
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -357,21 +339,23 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Calibrate every lane that has trucks. Pass 1 runs an uncalibrated engine over `blocks`,
-/// matches its vehicles to `truths` (by lane and time, ±0.2 s) and fixes each lane's effective
-/// FAD distance from the trucks' known speeds (the median of true ÷ measured speed scales the
-/// geometric distance: it absorbs the small, systematic shift of the FAD peaks that the deck's
-/// global response adds). Pass 2 reruns the engine with those distances and fits the lines.
-/// Trucks whose detected axle count differs from the truth are left out.
-pub fn calibrate(
+/// Known trucks of `lane` whose detected axle count is the truth's (the others are left out).
+fn usable(lane: u8, record: &VehicleRecord, truth: &VehicleTruth) -> bool {
+    record.lane == lane && record.axle_count() == truth.axle_loads_n.len()
+}
+
+/// Pass 1 of a calibration from known trucks (the harness runs the engine and matches records to
+/// trucks: `harness::calibrate`): `known` pairs the records of an uncalibrated engine with the
+/// trucks they weighed, in record order. Fixes each lane's effective FAD distance from the
+/// trucks' known speeds (the median of true ÷ measured speed scales the geometric distance: it
+/// absorbs the small, systematic shift of the FAD peaks that the deck's global response adds);
+/// the lines are the theoretical ones. Lanes without a usable truck are left out.
+pub fn speed_calibration(
     site: &Site,
-    blocks: &[Block],
-    truths: &[VehicleTruth],
+    known: &[(&VehicleRecord, &VehicleTruth)],
     method: CalibrationMethod,
     created: &str,
 ) -> Result<Calibration, WimError> {
-    let (records, _) = run_engine(site, None, blocks)?;
-    let pairs = match_truth(&records, truths, NS_PER_S / 5);
     let l = site.bridge.length_m();
     let mut speed_only = Calibration {
         format_version: FORMAT_VERSION,
@@ -381,13 +365,10 @@ pub fn calibrate(
         lanes: Vec::new(),
     };
     for lane in &site.lanes {
-        let ratios: Vec<f64> = pairs
+        let ratios: Vec<f64> = known
             .iter()
-            .filter(|(r, t)| {
-                records[*r].lane == lane.id
-                    && records[*r].axle_count() == truths[*t].axle_loads_n.len()
-            })
-            .map(|(r, t)| truths[*t].speed_mps / records[*r].speed_mps)
+            .filter(|(r, t)| usable(lane.id, r, t))
+            .map(|(r, t)| t.speed_mps / r.speed_mps)
             .filter(|x| x.is_finite())
             .collect();
         let geometric = match lane.fad_channels.map(|c| site.channel(c).map(|c| c.x_m)) {
@@ -412,27 +393,33 @@ pub fn calibrate(
             acceleration_bands: Vec::new(),
         });
     }
-    let distances: Vec<(u8, Option<f64>)> = speed_only
+    Ok(speed_only)
+}
+
+/// Pass 2: the lines of every lane that has trucks, fitted to `passes` (the records and signals
+/// of an engine running `speed`, the result of [`speed_calibration`], each with its truck),
+/// keeping `speed`'s FAD distances. Trucks whose detected axle count differs from the truth are
+/// left out.
+pub fn fit_lines(
+    site: &Site,
+    passes: &[TruckPass],
+    speed: &Calibration,
+    method: CalibrationMethod,
+    created: &str,
+) -> Result<Calibration, WimError> {
+    let distances: Vec<(u8, Option<f64>)> = speed
         .lanes
         .iter()
         .map(|c| (c.lane, c.fad_distance_m))
         .collect();
-    let (records, signals) = run_engine(site, Some(speed_only), blocks)?;
-    let pairs = match_truth(&records, truths, NS_PER_S / 5);
+    let all = passes;
     let g = GridParams::for_site(site);
     let mut lanes = Vec::new();
     for lane in &site.lanes {
-        let passes: Vec<TruckPass> = pairs
+        let passes: Vec<TruckPass> = all
             .iter()
-            .filter(|(r, t)| {
-                records[*r].lane == lane.id
-                    && records[*r].axle_count() == truths[*t].axle_loads_n.len()
-            })
-            .map(|(r, t)| TruckPass {
-                record: &records[*r],
-                signals: &signals[*r],
-                truth: &truths[*t],
-            })
+            .filter(|p| usable(lane.id, p.record, p.truth))
+            .copied()
             .collect();
         if passes.is_empty() {
             continue;

@@ -20,7 +20,7 @@ use super::weigh::{self, MosesParams};
 use super::{WimError, accel, speed};
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
 use crate::model::{
-    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags,
+    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, WarningFlags,
     WeighResult,
 };
 use crate::signal::modal::{DampedFitParams, fit_damped_sinusoid};
@@ -921,35 +921,4 @@ impl WimEngine {
         }
         Ok(out)
     }
-}
-
-/// Pairs of (record index, truth index) matched by lane and time, nearest first within
-/// `tolerance_ns`; each record and truth is used at most once.
-pub fn match_truth(
-    records: &[VehicleRecord],
-    truths: &[VehicleTruth],
-    tolerance_ns: i64,
-) -> Vec<(usize, usize)> {
-    let mut cands: Vec<(i64, usize, usize)> = Vec::new();
-    for (ri, r) in records.iter().enumerate() {
-        for (ti, t) in truths.iter().enumerate() {
-            let dt = (r.time_ns - t.arrival_ns).abs();
-            if r.lane == t.lane && dt <= tolerance_ns {
-                cands.push((dt, ri, ti));
-            }
-        }
-    }
-    cands.sort();
-    let mut ru = vec![false; records.len()];
-    let mut tu = vec![false; truths.len()];
-    let mut out = Vec::new();
-    for (_, ri, ti) in cands {
-        if !ru[ri] && !tu[ti] {
-            ru[ri] = true;
-            tu[ti] = true;
-            out.push((ri, ti));
-        }
-    }
-    out.sort();
-    out
 }

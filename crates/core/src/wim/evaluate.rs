@@ -3,7 +3,8 @@
 //! The engine's accuracy is a product figure (issue 3, "How good it must be"), so the harness
 //! that measures it belongs to the room: [`evaluate`] takes the records (from a live engine or a
 //! database), the truths (from the simulator or a recording) and the rejected events, matches
-//! records to truths by lane and arrival time ([`match_truth`]), and reports
+//! records to truths by lane and arrival time ([`pair_by_lane_and_time`], within
+//! [`MATCH_TOLERANCE_NS`]), and reports
 //!
 //! * detection: trucks in the truth, detected, missed, unmatched records, rejects by reason,
 //!   share with the right axle count, speed within 1 %, every spacing within 2 %;
@@ -12,17 +13,61 @@
 //! * acceleration B-WIM (seed-000 §3): bias (mean relative error) and spread (standard
 //!   deviation) of the gross weight, and its COST 323 class for reference.
 //!
+//! A truth arriving after `truth_until_ns` (still on the bridge when the recording ended) is not
+//! counted, and neither is the record matched to it: it is neither detected nor unmatched.
+//!
+//! The pairing is the room's one time-window matching of weighed events to known passes (a
+//! COST 323 test knows its reference trucks only by lane and roughly when they passed); the
+//! harness's truth matching (`harness::match_truth`) is the same function with the same
+//! tolerance.
+//!
 //! Weight errors use only matched vehicles whose detected axle count equals the truth's (a
 //! vehicle with a missed axle has no axle-by-axle reference; it counts against the detection
 //! figure instead). Groups come from the truth's class code, not from the engine's grouping.
 //! Pure: no I/O; [`EvaluationReport`] serialises with serde and prints as text.
 
 use super::cost323::{self, Criterion, CriterionResult, Environment, ErrorStats, TestPlan};
-pub use super::engine::match_truth;
 use crate::model::{NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
+
+/// Largest |record time − truth arrival| for a record and a known pass to be the same vehicle:
+/// 0.2 s, the one matching tolerance of the house (evaluation, calibration, the harness, the
+/// daemon's truth ids).
+pub const MATCH_TOLERANCE_NS: i64 = NS_PER_S / 5;
+
+/// Pairs of (event index, pass index) of weighed events and known passes, each given as
+/// (lane, time ns), matched by lane and time, nearest first within `tolerance_ns`; each event and
+/// pass is used at most once. Sorted by event index.
+pub fn pair_by_lane_and_time(
+    events: &[(u8, i64)],
+    passes: &[(u8, i64)],
+    tolerance_ns: i64,
+) -> Vec<(usize, usize)> {
+    let mut cands: Vec<(i64, usize, usize)> = Vec::new();
+    for (ri, &(r_lane, r_ns)) in events.iter().enumerate() {
+        for (ti, &(t_lane, t_ns)) in passes.iter().enumerate() {
+            let dt = (r_ns - t_ns).abs();
+            if r_lane == t_lane && dt <= tolerance_ns {
+                cands.push((dt, ri, ti));
+            }
+        }
+    }
+    cands.sort();
+    let mut ru = vec![false; events.len()];
+    let mut tu = vec![false; passes.len()];
+    let mut out = Vec::new();
+    for (_, ri, ti) in cands {
+        if !ru[ri] && !tu[ti] {
+            ru[ri] = true;
+            tu[ti] = true;
+            out.push((ri, ti));
+        }
+    }
+    out.sort();
+    out
+}
 
 /// How to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -37,14 +82,15 @@ pub struct EvaluateOptions {
     pub speed_tolerance: f64,
     /// Spacings count as right when every one is within this relative error (issue 3: 2 %).
     pub spacing_tolerance: f64,
-    /// Truths arriving after this time are ignored (the recording ends before they cross).
+    /// Truths arriving after this time are ignored, and so are the records matched to them (the
+    /// recording ends before they cross).
     pub truth_until_ns: Option<i64>,
 }
 
 impl Default for EvaluateOptions {
     fn default() -> Self {
         Self {
-            match_tolerance_ns: NS_PER_S / 5,
+            match_tolerance_ns: MATCH_TOLERANCE_NS,
             plan: TestPlan::RR2,
             environment: Environment::I,
             speed_tolerance: 0.01,
@@ -172,12 +218,16 @@ pub fn evaluate(
     rejected: &[RejectedEvent],
     opts: &EvaluateOptions,
 ) -> EvaluationReport {
-    let truths: Vec<VehicleTruth> = truths
-        .iter()
-        .filter(|t| opts.truth_until_ns.is_none_or(|u| t.arrival_ns <= u))
-        .cloned()
-        .collect();
-    let pairs = match_truth(records, &truths, opts.match_tolerance_ns);
+    // Match against every truth, then set aside the late truths and the records matched to
+    // them: such a record is the vehicle the recording cut off, not a false detection.
+    let counted = |t: &VehicleTruth| opts.truth_until_ns.is_none_or(|u| t.arrival_ns <= u);
+    let keys_r: Vec<(u8, i64)> = records.iter().map(|r| (r.lane, r.time_ns)).collect();
+    let keys_t: Vec<(u8, i64)> = truths.iter().map(|t| (t.lane, t.arrival_ns)).collect();
+    let all_pairs = pair_by_lane_and_time(&keys_r, &keys_t, opts.match_tolerance_ns);
+    let (pairs, late): (Vec<(usize, usize)>, Vec<(usize, usize)>) = all_pairs
+        .into_iter()
+        .partition(|&(_, ti)| counted(&truths[ti]));
+    let n_truths = truths.iter().filter(|t| counted(t)).count();
     let mut rejects_by_reason = BTreeMap::new();
     for r in rejected {
         *rejects_by_reason.entry(r.reason.clone()).or_insert(0) += 1;
@@ -241,13 +291,13 @@ pub fn evaluate(
     EvaluationReport {
         options: *opts,
         detection: DetectionStats {
-            trucks_in_truth: truths.len(),
+            trucks_in_truth: n_truths,
             detected: matched,
-            missed: truths.len() - matched,
-            unmatched_records: records.len() - matched,
+            missed: n_truths - matched,
+            unmatched_records: records.len() - matched - late.len(),
             rejects_by_reason,
             axle_count_correct: axles_ok,
-            axle_count_correct_pct: pct(axles_ok, truths.len()),
+            axle_count_correct_pct: pct(axles_ok, n_truths),
             speed_within_pct: pct(speed_ok, matched),
             spacings_within_pct: pct(spacing_ok, axles_ok),
             class_correct_pct: pct(class_ok, matched),
@@ -497,5 +547,31 @@ mod tests {
         assert!(r.free_vibration.is_none());
         assert!(r.detection.axle_count_correct_pct.is_nan());
         let _ = r.to_text();
+    }
+    #[test]
+    fn a_record_of_a_truth_cut_off_at_the_end_is_not_unmatched() {
+        // Truth 0 at 0 s is counted; truth 1 at 10 s arrives after `truth_until_ns` (5 s), so
+        // it is not counted, and neither is the record that weighed it: one truth, one
+        // detection, no unmatched record (by hand).
+        let loads = vec![50e3, 100e3, 70e3, 70e3, 70e3];
+        let sp = vec![3.6, 5.8, 1.3, 1.3];
+        let truths = vec![
+            truth(0, 0, loads.clone(), sp.clone(), "113"),
+            truth(1, 10 * NS_PER_S, loads.clone(), sp.clone(), "113"),
+        ];
+        let recs = vec![
+            record(0, loads.clone(), sp.clone(), 20.0),
+            record(10 * NS_PER_S, loads.clone(), sp.clone(), 20.0),
+        ];
+        let opts = EvaluateOptions {
+            truth_until_ns: Some(5 * NS_PER_S),
+            ..EvaluateOptions::default()
+        };
+        let d = evaluate(&recs, &truths, &[], &opts).detection;
+        assert_eq!(
+            (d.trucks_in_truth, d.detected, d.missed, d.unmatched_records),
+            (1, 1, 0, 0)
+        );
+        assert!((d.axle_count_correct_pct - 100.0).abs() < 1e-12);
     }
 }

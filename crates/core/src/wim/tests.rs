@@ -1,10 +1,13 @@
-//! End-to-end tests of the engine on the synthetic source of [`super::testkit`].
+//! End-to-end tests of the engine on the synthetic source of [`super::testkit`]. The
+//! calibration chain and the truth matching are the harness's (`crate::harness`, test-only use:
+//! the room itself does not depend on it).
 
 use super::cost323::{self, Criterion, Environment, TestPlan};
-use super::engine::{WimEngine, WimOutput, match_truth};
+use super::engine::{WimEngine, WimOutput};
 use super::testkit::{self, SynthParams};
 use super::{Calibration, calibrate};
 use crate::config::Site;
+use crate::harness::match_truth;
 use crate::model::{NS_PER_S, VehicleRecord, VehicleTruth, WarningFlags};
 
 const T0: i64 = 1_400_000_000 * NS_PER_S;
@@ -101,7 +104,7 @@ fn calibrated(site: &Site, seed: u64) -> Calibration {
         })
         .collect();
     let blocks = testkit::render(site, &p, &trucks, T0, 0, 32);
-    calibrate::calibrate(
+    crate::harness::calibrate(
         site,
         &blocks,
         &trucks,
@@ -126,7 +129,7 @@ fn calibrated_traffic_meets_the_accuracy_targets() {
     };
     let blocks = testkit::render(&site, &p, &truths, T0, 0, 82);
     let (recs, rej) = run(&site, Some(cal), &blocks);
-    let pairs = match_truth(&recs, &truths, NS_PER_S / 5);
+    let pairs = match_truth(&recs, &truths);
     assert_eq!(pairs.len(), 40, "rejected: {rej:?}");
     let mut gvw = Vec::new();
     let mut ok_axles = 0;
