@@ -8,10 +8,10 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 
 use crate::config::Site;
+use crate::harness::calibrate;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::model::{Block, SourceItem, VehicleTruth};
 use crate::store::{CalibrationMeta, Store};
-use crate::harness::calibrate;
 use crate::wim::calibrate::CalibrationMethod;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

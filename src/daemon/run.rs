@@ -463,7 +463,11 @@ async fn write_batch(
     while recent_truths.len() > 256 {
         recent_truths.pop_front();
     }
-    let keys: Vec<(u8, i64)> = batch.vehicles.iter().map(|(r, _)| (r.lane, r.time_ns)).collect();
+    let keys: Vec<(u8, i64)> = batch
+        .vehicles
+        .iter()
+        .map(|(r, _)| (r.lane, r.time_ns))
+        .collect();
     let known: Vec<(u8, i64)> = recent_truths.iter().map(|&(_, l, t)| (l, t)).collect();
     for (ri, ti) in crate::harness::match_keys(&keys, &known) {
         batch.vehicles[ri].0.truth_id = Some(recent_truths[ti].0);

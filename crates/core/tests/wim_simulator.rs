@@ -9,6 +9,7 @@
 
 use bridgewatch_core::config::Site;
 use bridgewatch_core::config::simulator::RoadProfileConfig;
+use bridgewatch_core::harness::{self, Signals, match_truth};
 use bridgewatch_core::model::{
     Block, NS_PER_S, RejectedEvent, SourceItem, VehicleRecord, VehicleTruth,
 };
@@ -16,7 +17,6 @@ use bridgewatch_core::vbi::damage::DamageSchedule;
 use bridgewatch_core::vbi::road::lane_profiles;
 use bridgewatch_core::vbi::sim::Simulator;
 use bridgewatch_core::vbi::traffic::{TrafficGenerator, calibration_run};
-use bridgewatch_core::harness::{self, Signals, match_truth};
 use bridgewatch_core::wim::Calibration;
 use bridgewatch_core::wim::calibrate::CalibrationMethod;
 use bridgewatch_core::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};

@@ -35,8 +35,7 @@ fn a_played_calibration_run_matches_every_truck_and_a_consumer_can_stop_early() 
     let site = Site::default_site();
     let trucks = calibration_run(&site, 1, 4);
     let n = trucks.len();
-    let sim = simulate_vehicles(&site, 4, trucks, DamageSchedule::new(&[]), 10 * NS_PER_S)
-        .unwrap();
+    let sim = simulate_vehicles(&site, 4, trucks, DamageSchedule::new(&[]), 10 * NS_PER_S).unwrap();
     let rec = record(sim);
     assert_eq!(rec.truths.len(), n);
     let w = weigh(&site, None, &rec.blocks, Signals::Keep).unwrap();
@@ -44,10 +43,20 @@ fn a_played_calibration_run_matches_every_truck_and_a_consumer_can_stop_early() 
     assert_eq!((w.records.len(), w.signals.len()), (n, n));
     let pairs = match_truth(&w.records, &rec.truths);
     assert_eq!(pairs.len(), n);
-    assert!(pairs.iter().all(|&(r, t)| w.records[r].lane == rec.truths[t].lane));
+    assert!(
+        pairs
+            .iter()
+            .all(|&(r, t)| w.records[r].lane == rec.truths[t].lane)
+    );
     // The same stream as items: the truths come along.
-    let sim = simulate_vehicles(&site, 4, rec.truths.clone(), DamageSchedule::new(&[]), 10 * NS_PER_S)
-        .unwrap();
+    let sim = simulate_vehicles(
+        &site,
+        4,
+        rec.truths.clone(),
+        DamageSchedule::new(&[]),
+        10 * NS_PER_S,
+    )
+    .unwrap();
     let p = play(&site, None, sim, Signals::Drop).unwrap();
     assert_eq!((p.records.len(), p.truths.len()), (n, n));
     assert!(p.signals.is_empty());

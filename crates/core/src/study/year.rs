@@ -32,13 +32,13 @@ use std::time::Instant;
 use super::{Figure, Progress, Report, Series, SeriesStyle, StudyError, StudyOptions};
 use crate::config::Site;
 use crate::config::simulator::DamageScenario;
+use crate::harness::{self, Signals, match_truth};
 use crate::model::{NS_PER_S, VehicleRecord, VehicleTruth};
 use crate::monitor::{Monitor, PushOutcome};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::road::{RoadProfile, mix_seed};
 use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::TrafficGenerator;
-use crate::harness::{self, Signals, match_truth};
 use crate::wim::calibrate::Calibration;
 
 /// Idle time between two chunks' vehicles: from the last vehicle's departure plus the free

@@ -20,8 +20,7 @@ use super::weigh::{self, MosesParams};
 use super::{WimError, accel, speed};
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
 use crate::model::{
-    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, WarningFlags,
-    WeighResult,
+    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, WarningFlags, WeighResult,
 };
 use crate::signal::modal::{DampedFitParams, fit_damped_sinusoid};
 use crate::signal::savgol::SavitzkyGolay;

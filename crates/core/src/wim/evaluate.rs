@@ -224,7 +224,7 @@ pub fn evaluate(
     let keys_r: Vec<(u8, i64)> = records.iter().map(|r| (r.lane, r.time_ns)).collect();
     let keys_t: Vec<(u8, i64)> = truths.iter().map(|t| (t.lane, t.arrival_ns)).collect();
     let all_pairs = pair_by_lane_and_time(&keys_r, &keys_t, opts.match_tolerance_ns);
-    let (pairs, late): (Vec<(usize, usize)>, Vec<(usize, usize)>) = all_pairs
+    let (pairs, late): (Vec<_>, Vec<_>) = all_pairs
         .into_iter()
         .partition(|&(_, ti)| counted(&truths[ti]));
     let n_truths = truths.iter().filter(|t| counted(t)).count();
