@@ -161,6 +161,11 @@ impl Metrics {
         self.dropped.get_or_create(&label("stage", stage)).inc();
     }
 
+    /// `n` more items dropped at `stage`, at once.
+    pub fn add_dropped(&self, stage: &str, n: u64) {
+        self.dropped.get_or_create(&label("stage", stage)).inc_by(n);
+    }
+
     /// Current depth of the channel `queue`.
     pub fn set_queue_depth(&self, queue: &str, n: usize) {
         self.queue_depth

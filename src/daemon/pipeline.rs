@@ -7,13 +7,45 @@
 //! the stream (`last_seq`, `last_block_ns`) that goes into the checkpoint of the same
 //! transaction. The stage is synchronous and owns no clock: when to cut a batch is decided by
 //! counts ([`BatchPolicy`]), and a caller that wants a time limit calls [`WimStage::take`].
+//!
+//! For a restart that loses nothing (issue 15), every batch also carries a [`ResumePoint`]: the
+//! block from which a restarted stage must read again and the engine's zero state just before
+//! it. For a source that can be read again (a recording), that is the latest *clean cut*: a
+//! block boundary where no lane had an event open and no event that later opened reaches back
+//! across it with its pre-trigger margin, so an engine restored there is in exactly the state
+//! of the uninterrupted one and emits the same records (the store absorbs the repeats by their
+//! natural keys). For a live source (simulator, TCP) it is simply after the last block.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
 
 use crate::config::Site;
 use crate::model::{
-    Block, EventSignals, RejectedEvent, SourceItem, TemperatureReading, VehicleRecord, VehicleTruth,
+    Block, EventSignals, NS_PER_S, RejectedEvent, SourceItem, TemperatureReading, VehicleRecord,
+    VehicleTruth,
 };
 use crate::wim::calibrate::Calibration;
+use crate::wim::offset::ZeroState;
 use crate::wim::{WimEngine, WimError, WimOutput};
+
+/// Where a restarted weighing stage continues, as saved in the checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResumePoint {
+    /// Start time of the first block to process again, ns; earlier blocks are skipped.
+    pub from_ns: i64,
+    /// The engine's state just before that block (`None`: a fresh engine).
+    pub engine: Option<ZeroState>,
+    /// Keys `(lane, time_ns)` of the vehicles already emitted from that block on, committed
+    /// with this checkpoint: the restarted engine emits them again, the store ignores them as
+    /// duplicates, and the monitor must not count them twice.
+    #[serde(default)]
+    pub replayed: Vec<(u8, i64)>,
+}
+
+/// Truths and temperature readings up to this long before the resume point are sent again (the
+/// store deduplicates them), so a vehicle just after the point still finds its truth.
+const SIDE_ITEMS_BEFORE_NS: i64 = 2 * NS_PER_S;
 
 /// When a batch is cut.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +78,9 @@ pub struct Batch {
     pub last_block_ns: Option<i64>,
     /// Temperature readings seen in this batch (latest last).
     pub temperatures: Vec<TemperatureReading>,
+    /// Where a restart continues once this batch is committed (`None`: where the previous
+    /// batch said; no clean cut was found since).
+    pub resume: Option<ResumePoint>,
 }
 
 impl Batch {
@@ -68,9 +103,18 @@ pub struct WimStage {
     engine: WimEngine,
     policy: BatchPolicy,
     batch: Batch,
-    /// Blocks at or before this start time are skipped (already processed before a restart).
-    resume_after_ns: Option<i64>,
+    /// Blocks starting before this time are skipped (already processed before a restart).
+    resume_from_ns: Option<i64>,
     skipped_blocks: u64,
+    /// The source can be read again from an earlier block (a recording): resume points are
+    /// clean cuts. Otherwise they are "after the last block".
+    rewindable: bool,
+    /// Boundaries not yet known to be clean (oldest first) and the latest clean cut.
+    pending: VecDeque<ResumePoint>,
+    cut: Option<ResumePoint>,
+    /// How far after a boundary an event can open and still reach back across it, ns.
+    reach_ns: i64,
+    last_block_ns: Option<i64>,
 }
 
 impl WimStage {
@@ -81,19 +125,45 @@ impl WimStage {
         calibration: Option<Calibration>,
         policy: BatchPolicy,
     ) -> Result<Self, WimError> {
+        let fs = f64::from(site.sample_rate_hz);
         Ok(Self {
             engine: WimEngine::new(site, calibration)?,
             policy,
             batch: Batch::default(),
-            resume_after_ns: None,
+            resume_from_ns: None,
             skipped_blocks: 0,
+            rewindable: false,
+            pending: VecDeque::new(),
+            cut: None,
+            last_block_ns: None,
+            // The pre-trigger margin in whole samples (at least one), plus one sample.
+            reach_ns: (((site.wim.pre_margin_s * fs).round().max(1.0) + 1.0) * 1e9 / fs).ceil()
+                as i64,
         })
+    }
+
+    /// Resume points are clean cuts, for a source that a restart reads again from any block.
+    pub fn rewindable(mut self, yes: bool) -> Self {
+        self.rewindable = yes;
+        self
+    }
+
+    /// Continue at a saved resume point: skip the blocks before it and restore the engine's
+    /// zero state.
+    pub fn resume_from(mut self, point: Option<&ResumePoint>) -> Result<Self, WimError> {
+        if let Some(p) = point {
+            self.resume_from_ns = Some(p.from_ns);
+            if let Some(z) = &p.engine {
+                self.engine.restore_zero_state(z)?;
+            }
+        }
+        Ok(self)
     }
 
     /// Skip every item up to and including the block that starts at `block_ns` (a recording
     /// that is replayed again after a restart continues after its checkpoint).
     pub fn resume_after(mut self, block_ns: Option<i64>) -> Self {
-        self.resume_after_ns = block_ns;
+        self.resume_from_ns = block_ns.map(|t| t + 1);
         self
     }
 
@@ -103,7 +173,7 @@ impl WimStage {
     }
 
     /// Replace the influence lines (a new calibration was activated). The event in progress is
-    /// finished with the old lines.
+    /// finished with the old lines; the zero levels carry over.
     pub fn set_calibration(
         &mut self,
         site: &Site,
@@ -113,27 +183,37 @@ impl WimStage {
         std::mem::swap(&mut engine, &mut self.engine);
         let tail = engine.flush();
         self.absorb(tail);
+        self.engine.restore_zero_state(&engine.zero_state())?;
+        // Records from here on are weighed with other lines: no cut from before stays valid.
+        self.pending.clear();
         Ok(())
     }
 
     /// Feed one item; returns a batch when the policy says one is full.
     pub fn push(&mut self, item: &SourceItem) -> Option<Batch> {
+        let side_from = self.resume_from_ns.map(|r| {
+            if self.rewindable {
+                r - SIDE_ITEMS_BEFORE_NS
+            } else {
+                r
+            }
+        });
         match item {
             SourceItem::Block(block) => {
-                if self.resume_after_ns.is_some_and(|r| block.start_ns <= r) {
+                if self.resume_from_ns.is_some_and(|r| block.start_ns < r) {
                     self.skipped_blocks += 1;
                     return None;
                 }
                 self.push_block(block);
             }
             SourceItem::Temperature(t) => {
-                if self.resume_after_ns.is_some_and(|r| t.time_ns <= r) {
+                if side_from.is_some_and(|r| t.time_ns < r) {
                     return None;
                 }
                 self.batch.temperatures.push(*t);
             }
             SourceItem::Truth(t) => {
-                if self.resume_after_ns.is_some_and(|r| t.arrival_ns <= r) {
+                if side_from.is_some_and(|r| t.arrival_ns < r) {
                     return None;
                 }
                 self.batch.truths.push(t.clone());
@@ -145,11 +225,53 @@ impl WimStage {
     }
 
     fn push_block(&mut self, block: &Block) {
+        let c = block.start_ns;
+        if self.rewindable && self.engine.is_idle() {
+            self.pending.push_back(ResumePoint {
+                from_ns: c,
+                engine: Some(self.engine.zero_state()),
+                replayed: Vec::new(),
+            });
+        }
         let out = self.engine.push_block(block);
+        if self.rewindable {
+            // A boundary is not clean if an event reaches back across it: one closed in this
+            // block or one still open.
+            let open = self.engine.open_event_start_ns();
+            let starts = out
+                .iter()
+                .map(|o| match o {
+                    WimOutput::Vehicle { signals, .. } => signals.start_ns,
+                    WimOutput::Rejected(r) => r.start_ns,
+                })
+                .chain(open);
+            for s in starts {
+                self.pending.retain(|p| p.from_ns <= s);
+            }
+            let keys = out.iter().filter_map(|o| match o {
+                WimOutput::Vehicle { record, .. } => Some((record.lane, record.time_ns)),
+                WimOutput::Rejected(_) => None,
+            });
+            for k in keys {
+                for p in self.pending.iter_mut().chain(self.cut.as_mut()) {
+                    p.replayed.push(k);
+                }
+            }
+            // Once the walk is past a boundary by more than an event can reach back, it is clean.
+            let walked = c + block.duration_ns();
+            while self
+                .pending
+                .front()
+                .is_some_and(|p| p.from_ns + self.reach_ns <= walked)
+            {
+                self.cut = self.pending.pop_front();
+            }
+        }
         self.absorb(out);
         self.batch.blocks += 1;
         self.batch.last_seq = Some(block.seq);
         self.batch.last_block_ns = Some(block.start_ns);
+        self.last_block_ns = Some(block.start_ns);
     }
 
     fn absorb(&mut self, outputs: Vec<WimOutput>) {
@@ -163,15 +285,32 @@ impl WimStage {
         }
     }
 
-    /// Whatever is waiting, as a batch (possibly empty).
+    /// Whatever is waiting, as a batch (possibly empty), with the resume point.
     pub fn take(&mut self) -> Batch {
-        std::mem::take(&mut self.batch)
+        let mut b = std::mem::take(&mut self.batch);
+        b.resume = if self.rewindable {
+            self.cut.clone()
+        } else {
+            b.last_block_ns.map(|t| ResumePoint {
+                from_ns: t + 1,
+                engine: Some(self.engine.zero_state()),
+                replayed: Vec::new(),
+            })
+        };
+        b
     }
 
-    /// End of stream: finish the event in progress and return the last batch.
+    /// End of stream: finish the event in progress and return the last batch. A restart after
+    /// it reads nothing again (the stream is complete).
     pub fn finish(&mut self) -> Batch {
         let tail = self.engine.flush();
         self.absorb(tail);
+        self.pending.clear();
+        self.cut = self.last_block_ns.map(|t| ResumePoint {
+            from_ns: t + 1,
+            engine: Some(self.engine.zero_state()),
+            replayed: Vec::new(),
+        });
         self.take()
     }
 }

@@ -20,9 +20,9 @@
 
 use std::future::Future;
 use std::panic::AssertUnwindSafe;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{RecvTimeoutError, sync_channel};
-use std::sync::{Arc, Mutex};
+use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -36,26 +36,19 @@ use crate::config::Site;
 use crate::config::daemon::SourceKind;
 use crate::ingest::mcap::RotatingRecorder;
 use crate::model::{NS_PER_S, SourceItem};
-use crate::monitor::{Monitor, alarms::AlarmState as MonitorAlarmState};
-use crate::store::{AlarmState, AlertNotice, CalibrationMeta, Checkpoint, IngestBatch, Store};
+use crate::monitor::Monitor;
+use crate::store::{CalibrationMeta, Store};
 use crate::wim::Calibration;
 
-use super::pipeline::{Batch, BatchPolicy, WimStage};
-use super::source::{self, SimulatorResume, SourceMsg};
+use super::pipeline::{Batch, BatchPolicy, ResumePoint, WimStage};
+use super::source::{self, SimulatorResume, SourceMsg, WeighMsg};
+use super::writer::{SavedState, Writer};
 
 /// What the writer receives from the weighing thread.
 enum WriterMsg {
     Batch(Batch),
     /// The source ended (a recording was read to its end, or it failed).
     SourceEnded(String),
-}
-
-/// Checkpoint state as stored (`monitor_state.state`).
-#[derive(serde::Serialize, serde::Deserialize)]
-struct SavedState {
-    monitor: crate::monitor::MonitorState,
-    /// Start of the first simulator run of this database, s since epoch.
-    origin_unix_s: i64,
 }
 
 /// How the daemon ended.
@@ -87,7 +80,17 @@ pub async fn run(
     let origin_unix_s = saved
         .as_ref()
         .map_or(site.simulator.environment.start_unix_s, |s| s.origin_unix_s);
-    let mut monitor = match saved {
+    let resume_after_ns = checkpoint.as_ref().and_then(|c| c.last_block_ns);
+    // Where the weighing stage continues: the saved resume point, or (a checkpoint from before
+    // resume points) after the last block processed, with a fresh engine.
+    let resume_point = saved.as_ref().and_then(|s| s.resume.clone()).or_else(|| {
+        resume_after_ns.map(|t| ResumePoint {
+            from_ns: t + 1,
+            engine: None,
+            replayed: Vec::new(),
+        })
+    });
+    let monitor = match saved {
         Some(s) => match Monitor::from_state(site.monitor.clone(), s.monitor) {
             Ok(m) => {
                 tracing::info!("monitor state restored from the checkpoint");
@@ -100,14 +103,18 @@ pub async fn run(
         },
         None => Monitor::new(site.monitor.clone())?,
     };
-    let resume_after_ns = checkpoint.as_ref().and_then(|c| c.last_block_ns);
     let block_ns = source::block_ns(&site);
     let resume = SimulatorResume {
         origin_unix_s,
         next_block_unix_s: resume_after_ns.map_or(origin_unix_s, |t| (t + block_ns) / NS_PER_S),
     };
-    if let Some(t) = resume_after_ns {
-        tracing::info!(after = %crate::model::rfc3339(t), "continuing after the checkpoint");
+    if let Some(p) = &resume_point {
+        tracing::info!(
+            from = %crate::model::rfc3339(p.from_ns),
+            engine_state = p.engine.is_some(),
+            replayed = p.replayed.len(),
+            "continuing from the checkpoint"
+        );
     }
 
     // Influence lines: the store's active calibration, or a simulated calibration run.
@@ -178,38 +185,42 @@ pub async fn run(
 
     // Source → weighing → writer.
     let stop = Arc::new(AtomicBool::new(false));
-    let (src_tx, src_rx) = sync_channel::<SourceMsg>(cfg.queue_capacity);
+    let (src_tx, src_rx) = sync_channel::<WeighMsg>(cfg.queue_capacity);
     let source_thread = source::spawn(
         cfg.source,
         &site,
         resume,
-        src_tx,
+        resume_point.as_ref().map(|p| p.from_ns),
+        src_tx.clone(),
         stop.clone(),
         tokio::runtime::Handle::current(),
     )?;
     let (batch_tx, mut batch_rx) = mpsc::channel::<WriterMsg>(cfg.queue_capacity.clamp(1, 16));
-    let new_calibration: Arc<Mutex<Option<Option<Calibration>>>> = Arc::new(Mutex::new(None));
     let lost = Arc::new(AtomicU64::new(0));
     let weigh_thread = {
-        let site = site.clone();
-        let new_calibration = new_calibration.clone();
-        let lost = lost.clone();
-        let metrics = metrics.clone();
+        let ctx = WeighContext {
+            site: site.clone(),
+            rewindable: cfg.source == SourceKind::Replay,
+            resume: resume_point.clone(),
+            lost: lost.clone(),
+            metrics: metrics.clone(),
+        };
         std::thread::Builder::new()
             .name("weigh".into())
-            .spawn(move || {
-                weigh_loop(
-                    &site,
-                    calibration,
-                    resume_after_ns,
-                    src_rx,
-                    batch_tx,
-                    new_calibration,
-                    lost,
-                    metrics,
-                )
-            })?
+            .spawn(move || weigh_loop(ctx, calibration, src_rx, batch_tx))?
     };
+    let mut writer = Writer::new(
+        store.clone(),
+        alerter,
+        monitor,
+        live.clone(),
+        metrics.clone(),
+        Arc::new(site.clone()),
+        origin_unix_s,
+        lost,
+        checkpoint.as_ref(),
+        resume_point,
+    );
 
     // Shutdown: stop the source; everything downstream drains.
     let (down_tx, mut down_rx) = watch::channel(false);
@@ -223,12 +234,10 @@ pub async fn run(
         });
     }
 
-    let mut summary = RunSummary::default();
     let mut cmd_rx = cmd_rx;
     let mut last_snapshot_ns: Option<i64> = None;
     let snapshot_every_ns = (cfg.snapshot_interval_s * 1e9) as i64;
     let mut ready = false;
-    let mut recent_truths = std::collections::VecDeque::new();
     // Open while the weighing stage runs; after the source ends the API keeps serving (and
     // commands are still answered) until the shutdown signal.
     let mut pipeline_open = true;
@@ -249,7 +258,7 @@ pub async fn run(
                             s.ready = false;
                             s.message = Some(format!("source ended: {why}"));
                         });
-                        summary.source_end = Some(why);
+                        writer.summary.source_end = Some(why);
                     }
                     WriterMsg::Batch(batch) => {
                         metrics.set_queue_depth("batches", batch_rx.len());
@@ -258,16 +267,13 @@ pub async fn run(
                             live.update_ingest(|s| s.ready = true);
                         }
                         let weighed = !batch.vehicles.is_empty();
-                        write_batch(
-                            &store, &alerter, &mut monitor, &live, &metrics, &site,
-                            origin_unix_s, batch, &lost, &mut summary, &mut recent_truths,
-                        ).await;
+                        writer.write(batch).await;
                         if !weighed {
                             continue;
                         }
                         // One snapshot per batch with vehicles: for the API, and into the
                         // history at most every `snapshot_interval_s` of data time.
-                        let snap = monitor.snapshot();
+                        let snap = writer.monitor.snapshot();
                         if let Some(at) = snap.at_ns
                             && last_snapshot_ns.is_none_or(|t| at - t >= snapshot_every_ns)
                         {
@@ -284,11 +290,14 @@ pub async fn run(
                 }
             }
             Some(cmd) = cmd_rx.recv() => {
-                handle_command(cmd, &store, &mut monitor, &site, &new_calibration, &live, origin_unix_s).await;
+                handle_command(cmd, &mut writer, &src_tx).await;
             }
             _ = down_rx.wait_for(|d| *d), if !pipeline_open => break,
         }
     }
+    // The weighing thread ends on the source's last message; this sender must not keep it.
+    drop(src_tx);
+    let summary = std::mem::take(&mut writer.summary);
 
     let _ = source_thread.join();
     let _ = weigh_thread.join();
@@ -318,28 +327,56 @@ fn source_name(k: SourceKind) -> &'static str {
     }
 }
 
-/// The weighing thread: source messages in, batches out. A panic inside the engine (a bug, never
-/// expected on data) is caught, counted, and the stage restarts with a fresh engine.
-#[allow(clippy::too_many_arguments)]
-fn weigh_loop(
-    site: &Site,
-    calibration: Option<Calibration>,
-    resume_after_ns: Option<i64>,
-    rx: std::sync::mpsc::Receiver<SourceMsg>,
-    tx: mpsc::Sender<WriterMsg>,
-    new_calibration: Arc<Mutex<Option<Option<Calibration>>>>,
+/// Feed gaps larger than this many blocks (a week of 1 s blocks) are not believed: a sequence
+/// number that jumps that far is a logger reset or a corrupt counter, not lost data.
+const MAX_PLAUSIBLE_GAP_BLOCKS: u64 = 7 * 24 * 3600;
+
+/// Counts `n` blocks the feed reported lost, at once (a jump of 10¹⁵ must not take 10¹⁵ steps);
+/// an implausible jump is logged and counted as a sequence jump instead.
+fn count_lost(n: u64, lost: &AtomicU64, metrics: &Metrics) {
+    if n > MAX_PLAUSIBLE_GAP_BLOCKS {
+        tracing::error!(
+            blocks = n,
+            "implausible jump of the feed's sequence number; not counted as lost blocks"
+        );
+        metrics.inc_dropped("feed_seq_jump");
+    } else {
+        lost.fetch_add(n, Ordering::Relaxed);
+        metrics.add_dropped("feed", n);
+    }
+}
+
+/// What the weighing thread needs besides its channels.
+struct WeighContext {
+    site: Site,
+    /// The source can be read again after a restart (a recording).
+    rewindable: bool,
+    resume: Option<ResumePoint>,
     lost: Arc<AtomicU64>,
     metrics: Arc<Metrics>,
+}
+
+/// The weighing thread: source messages (and calibration swaps, in stream order) in, batches
+/// out. A panic inside the engine (a bug, never expected on data) is caught, counted, and the
+/// stage restarts with a fresh engine.
+fn weigh_loop(
+    ctx: WeighContext,
+    calibration: Option<Calibration>,
+    rx: std::sync::mpsc::Receiver<WeighMsg>,
+    tx: mpsc::Sender<WriterMsg>,
 ) {
+    let site = &ctx.site;
     let policy = BatchPolicy {
         max_blocks: 60,
         max_events: 64,
     };
-    let make = |cal: Option<Calibration>| {
-        WimStage::new(site, cal, policy).map(|s| s.resume_after(resume_after_ns))
+    let make = |cal: Option<Calibration>, resume: Option<&ResumePoint>| {
+        WimStage::new(site, cal, policy)
+            .map(|s| s.rewindable(ctx.rewindable))
+            .and_then(|s| s.resume_from(resume))
     };
     let mut current_cal = calibration;
-    let mut stage = match make(current_cal.clone()) {
+    let mut stage = match make(current_cal.clone(), ctx.resume.as_ref()) {
         Ok(s) => s,
         Err(e) => {
             let _ = tx.blocking_send(WriterMsg::SourceEnded(format!(
@@ -348,6 +385,12 @@ fn weigh_loop(
             return;
         }
     };
+    // After a panic: a fresh engine that still skips what was processed before the restart.
+    let restart_point = ctx.resume.as_ref().map(|p| ResumePoint {
+        from_ns: p.from_ns,
+        engine: None,
+        replayed: Vec::new(),
+    });
     let mut recorder = site.daemon.record_dir.as_ref().and_then(|dir| {
         RotatingRecorder::new(dir, site)
             .inspect_err(|e| tracing::error!(error = %e, dir, "cannot record: recording is off"))
@@ -357,18 +400,16 @@ fn weigh_loop(
     let flush_every = Duration::from_secs(1);
     let send = |b: Batch| tx.blocking_send(WriterMsg::Batch(b)).is_ok();
     loop {
-        if let Ok(mut g) = new_calibration.lock()
-            && let Some(cal) = g.take()
-        {
-            if let Err(e) = stage.set_calibration(site, cal.clone()) {
-                tracing::error!(error = %e, "the new calibration cannot be used; keeping the old one");
-            } else {
-                current_cal = cal;
-                tracing::info!("new calibration in use");
-            }
-        }
         match rx.recv_timeout(Duration::from_millis(200)) {
-            Ok(SourceMsg::Item(item)) => {
+            Ok(WeighMsg::Calibration(cal)) => {
+                if let Err(e) = stage.set_calibration(site, cal.clone()) {
+                    tracing::error!(error = %e, "the new calibration cannot be used; keeping the old one");
+                } else {
+                    current_cal = cal;
+                    tracing::info!("new calibration in use");
+                }
+            }
+            Ok(WeighMsg::Source(SourceMsg::Item(item))) => {
                 if let Some(r) = recorder.as_mut()
                     && let Err(e) = r.write(&item)
                 {
@@ -376,7 +417,7 @@ fn weigh_loop(
                     recorder = None;
                 }
                 if let SourceItem::Block(_) = item {
-                    metrics.inc_blocks(1);
+                    ctx.metrics.inc_blocks(1);
                 }
                 let out = std::panic::catch_unwind(AssertUnwindSafe(|| stage.push(&item)));
                 match out {
@@ -391,8 +432,8 @@ fn weigh_loop(
                         tracing::error!(
                             "the weighing stage failed on a block; restarting it (the event in progress is lost)"
                         );
-                        metrics.inc_dropped("weigh");
-                        match make(current_cal.clone()) {
+                        ctx.metrics.inc_dropped("weigh");
+                        match make(current_cal.clone(), restart_point.as_ref()) {
                             Ok(s) => stage = s,
                             Err(e) => {
                                 tracing::error!(error = %e, "the weighing stage cannot restart");
@@ -402,14 +443,15 @@ fn weigh_loop(
                     }
                 }
             }
-            Ok(SourceMsg::Lost(n)) => {
-                lost.fetch_add(n, Ordering::Relaxed);
-                for _ in 0..n {
-                    metrics.inc_dropped("feed");
-                }
-            }
-            Ok(SourceMsg::Ended(why)) => {
-                let b = stage.finish();
+            Ok(WeighMsg::Source(SourceMsg::Lost(n))) => count_lost(n, &ctx.lost, &ctx.metrics),
+            Ok(WeighMsg::Source(SourceMsg::Ended { why, complete })) => {
+                // A complete end finishes the event in progress; a stop or a truncated
+                // recording leaves it to the restart, which reads it again from the resume point.
+                let b = if complete {
+                    stage.finish()
+                } else {
+                    stage.take()
+                };
                 if !b.is_empty() {
                     send(b);
                 }
@@ -440,139 +482,8 @@ fn weigh_loop(
     }
 }
 
-/// Monitor, alarms, then the batch with its checkpoint in one transaction, then the live status
-/// and metrics. A store failure is retried with backoff: the batch is never dropped (the
-/// pipeline waits behind it).
-#[allow(clippy::too_many_arguments)]
-async fn write_batch(
-    store: &Store,
-    alerter: &Alerter,
-    monitor: &mut Monitor,
-    live: &Live,
-    metrics: &Metrics,
-    site: &Site,
-    origin_unix_s: i64,
-    mut batch: Batch,
-    lost: &AtomicU64,
-    summary: &mut RunSummary,
-    recent_truths: &mut std::collections::VecDeque<(u64, u8, i64)>,
-) {
-    let mut notices = Vec::new();
-    // The simulator's truth arrives before its vehicle, possibly in an earlier batch.
-    recent_truths.extend(batch.truths.iter().map(|t| (t.id, t.lane, t.arrival_ns)));
-    while recent_truths.len() > 256 {
-        recent_truths.pop_front();
-    }
-    for (record, _) in &mut batch.vehicles {
-        if let Some((id, _, _)) = recent_truths
-            .iter()
-            .find(|(_, lane, t)| *lane == record.lane && (t - record.time_ns).abs() < NS_PER_S / 5)
-        {
-            record.truth_id = Some(*id);
-        }
-        let outcome = monitor.push(record);
-        for e in outcome.alarms {
-            let state = match e.state {
-                MonitorAlarmState::Firing => AlarmState::Firing,
-                MonitorAlarmState::Resolved => AlarmState::Resolved,
-                MonitorAlarmState::Acknowledged => AlarmState::Acknowledged,
-                _ => continue,
-            };
-            let mut labels = e.labels.clone();
-            labels.insert("site".into(), site.name.clone());
-            labels.insert("statistic".into(), e.statistic.name().into());
-            notices.push(AlertNotice {
-                alarm_id: None,
-                rule: e.rule.clone(),
-                bin: e.bin.map(|b| b as u32),
-                state,
-                value: e.value,
-                threshold: e.threshold,
-                labels,
-                annotations: e.annotations.clone(),
-                at_ns: e.at_ns,
-                by: None,
-            });
-        }
-    }
-    for n in &notices {
-        let mut wait = Duration::from_millis(200);
-        loop {
-            match alerter.notify(n).await {
-                Ok(_) => break,
-                Err(e) => {
-                    tracing::error!(error = %e, rule = %n.rule, "recording an alarm failed; retrying");
-                    tokio::time::sleep(wait).await;
-                    wait = (wait * 2).min(Duration::from_secs(30));
-                }
-            }
-        }
-    }
-    let saved = SavedState {
-        monitor: monitor.state().clone(),
-        origin_unix_s,
-    };
-    let checkpoint = batch.last_block_ns.map(|t| Checkpoint {
-        state: serde_json::to_value(&saved).unwrap_or(serde_json::Value::Null),
-        last_seq: batch.last_seq,
-        last_block_ns: Some(t),
-    });
-    let mut wait = Duration::from_millis(200);
-    loop {
-        let r = store
-            .write_batch(IngestBatch {
-                vehicles: &batch.vehicles,
-                rejected: &batch.rejected,
-                truths: &batch.truths,
-                checkpoint: checkpoint.as_ref(),
-            })
-            .await;
-        match r {
-            Ok(_) => break,
-            Err(e) => {
-                tracing::error!(error = %e, "writing a batch failed; retrying (ingest waits)");
-                tokio::time::sleep(wait).await;
-                wait = (wait * 2).min(Duration::from_secs(30));
-            }
-        }
-    }
-    summary.blocks += batch.blocks;
-    summary.vehicles += batch.vehicles.len() as u64;
-    metrics.inc_events((batch.vehicles.len() + batch.rejected.len()) as u64);
-    for (r, _) in &batch.vehicles {
-        metrics.inc_vehicle(r.lane);
-    }
-    for r in &batch.rejected {
-        metrics.inc_rejected(&r.reason);
-    }
-    let now = crate::store::now_ns();
-    if let Some(t) = batch.last_block_ns {
-        metrics.set_ingest_lag_seconds(((now - t) as f64 / 1e9).max(0.0));
-    }
-    live.update_ingest(|s| {
-        s.blocks += batch.blocks;
-        s.vehicles += batch.vehicles.len() as u64;
-        s.rejected += batch.rejected.len() as u64;
-        s.dropped = lost.load(Ordering::Relaxed);
-        if batch.last_block_ns.is_some() {
-            s.last_block_ns = batch.last_block_ns;
-            s.last_block_wall_ns = Some(now);
-        }
-        if let Some((r, _)) = batch.vehicles.last() {
-            s.last_vehicle_ns = Some(r.time_ns);
-        }
-    });
-}
-
-async fn handle_command(
-    cmd: Command,
-    store: &Store,
-    monitor: &mut Monitor,
-    site: &Site,
-    new_calibration: &Mutex<Option<Option<Calibration>>>,
-    live: &Live,
-    origin_unix_s: i64,
-) {
+async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender<WeighMsg>) {
+    let store = writer.store.clone();
     match cmd {
         Command::Acknowledge {
             alarm_id,
@@ -583,22 +494,10 @@ async fn handle_command(
             let r = async {
                 let row = store.acknowledge_alarm(alarm_id, &by, now).await?;
                 let id = crate::monitor::alarms::alarm_id(&row.rule, row.bin.map(|b| b as usize));
-                match monitor.acknowledge(&id, &by, now) {
+                match writer.monitor.acknowledge(&id, &by, now) {
                     Ok(_) => {
-                        let cp = store.load_checkpoint().await?;
-                        let saved = SavedState {
-                            monitor: monitor.state().clone(),
-                            origin_unix_s,
-                        };
-                        store
-                            .save_checkpoint(&Checkpoint {
-                                state: serde_json::to_value(&saved)
-                                    .unwrap_or(serde_json::Value::Null),
-                                last_seq: cp.as_ref().and_then(|c| c.last_seq),
-                                last_block_ns: cp.as_ref().and_then(|c| c.last_block_ns),
-                            })
-                            .await?;
-                        live.set_snapshot(Some(monitor.snapshot()));
+                        writer.save_checkpoint().await?;
+                        writer.live.set_snapshot(Some(writer.monitor.snapshot()));
                     }
                     Err(e) => tracing::warn!(error = %e, alarm = alarm_id, "the monitor does not know this alarm as firing; acknowledged in the store only"),
                 }
@@ -608,6 +507,7 @@ async fn handle_command(
             let _ = reply.send(r);
         }
         Command::ActivateCalibration { id, reply } => {
+            let site = writer.site.clone();
             let r = async {
                 let c = store
                     .calibration(id)
@@ -619,13 +519,14 @@ async fn handle_command(
                 let cal: Calibration = serde_json::from_value(c.data.clone()).map_err(|e| {
                     ApiError::Unprocessable(format!("stored calibration {id} is unreadable: {e}"))
                 })?;
-                cal.check_site(site).map_err(|e| {
+                cal.check_site(&site).map_err(|e| {
                     ApiError::Unprocessable(format!("calibration {id} does not fit the site: {e}"))
                 })?;
                 store.activate_calibration(id).await?;
-                if let Ok(mut g) = new_calibration.lock() {
-                    *g = Some(Some(cal));
-                }
+                // In stream order on the weighing thread's channel; sent from a blocking task so
+                // that a full channel cannot stall the writer the weighing thread waits on.
+                let tx = weigh_tx.clone();
+                tokio::task::spawn_blocking(move || tx.send(WeighMsg::Calibration(Some(cal))));
                 Ok::<_, ApiError>(())
             }
             .await;

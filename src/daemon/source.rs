@@ -6,6 +6,9 @@
 //! paced by [`Pacer`] — real time, accelerated, or as fast as possible. The TCP client already
 //! reconnects with backoff and reports lost blocks (docs/tcp-feed.md); lost blocks are counted as
 //! drops. Every source stops promptly when the shared stop flag is set.
+//!
+//! A replay that continues after a restart skips the blocks before its resume point without
+//! pacing them, so a paced replay goes on at its pace from the resume point (issue 15).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,12 +17,13 @@ use std::time::{Duration, Instant};
 
 use crate::config::Site;
 use crate::config::daemon::SourceKind;
-use crate::ingest::mcap::McapSource;
+use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
 use crate::model::{NS_PER_S, SourceItem};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::TrafficGenerator;
+use crate::wim::Calibration;
 
 /// What a source sends.
 #[derive(Debug)]
@@ -27,8 +31,29 @@ pub enum SourceMsg {
     Item(SourceItem),
     /// `n` blocks were lost upstream (TCP feed gap).
     Lost(u64),
-    /// The source has ended (a recording was read to its end, or it failed); the reason says why.
-    Ended(String),
+    /// The source has ended (a recording was read to its end, or it failed, or the daemon is
+    /// stopping); the reason says why. `complete`: nothing can follow, so the event in progress
+    /// is finished where the data ends; otherwise (a stop, a truncated recording) it is left to
+    /// the restart, which reads the source again from the checkpoint's resume point.
+    Ended {
+        why: String,
+        complete: bool,
+    },
+}
+
+/// What the weighing thread receives on its one channel: the source's messages and, from the
+/// writer, a new calibration (issue 13: a message in stream order instead of a shared slot).
+#[derive(Debug)]
+pub enum WeighMsg {
+    Source(SourceMsg),
+    /// Weigh with these influence lines from now on (`None`: the theoretical ones).
+    Calibration(Option<Calibration>),
+}
+
+impl From<SourceMsg> for WeighMsg {
+    fn from(m: SourceMsg) -> Self {
+        WeighMsg::Source(m)
+    }
 }
 
 /// Holds data time to wall time: a block of data time `t` is released at
@@ -95,12 +120,15 @@ pub fn simulator_for_resume(site: &Site, seed: u64, resume: SimulatorResume) -> 
     (site, seed)
 }
 
-/// Starts the configured source on its own thread.
+/// Starts the configured source on its own thread. A replay skips the blocks that start before
+/// `replay_from_ns`.
+#[allow(clippy::too_many_arguments)]
 pub fn spawn(
     kind: SourceKind,
     site: &Site,
     resume: SimulatorResume,
-    tx: SyncSender<SourceMsg>,
+    replay_from_ns: Option<i64>,
+    tx: SyncSender<WeighMsg>,
     stop: Arc<AtomicBool>,
     runtime: tokio::runtime::Handle,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
@@ -109,25 +137,34 @@ pub fn spawn(
     std::thread::Builder::new()
         .name(format!("source-{kind:?}").to_lowercase())
         .spawn(move || {
-            let end = match kind {
-                SourceKind::Simulator => {
-                    run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop)
-                }
+            let run = || match kind {
+                // A live source cannot be read again: what was received is finished on a stop.
+                SourceKind::Simulator => (
+                    run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop),
+                    true,
+                ),
                 SourceKind::Replay => run_replay(
                     cfg.replay_path.as_deref().unwrap_or_default(),
                     cfg.speed,
+                    replay_from_ns,
                     &tx,
                     &stop,
                 ),
-                SourceKind::Tcp => run_tcp(
-                    cfg.tcp_address.clone().unwrap_or_default(),
-                    cfg.queue_capacity,
-                    &tx,
-                    &stop,
-                    runtime,
+                SourceKind::Tcp => (
+                    run_tcp(
+                        cfg.tcp_address.clone().unwrap_or_default(),
+                        cfg.queue_capacity,
+                        &tx,
+                        &stop,
+                        runtime,
+                    ),
+                    true,
                 ),
             };
-            let _ = tx.send(SourceMsg::Ended(end));
+            // A panic (a bug) still ends the source properly: the weighing thread waits for it.
+            let (why, complete) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run))
+                .unwrap_or_else(|_| ("the source thread panicked".into(), false));
+            let _ = tx.send(SourceMsg::Ended { why, complete }.into());
         })
 }
 
@@ -136,7 +173,7 @@ fn run_simulator(
     seed: u64,
     resume: SimulatorResume,
     speed: f64,
-    tx: &SyncSender<SourceMsg>,
+    tx: &SyncSender<WeighMsg>,
     stop: &AtomicBool,
 ) -> String {
     let (site, seed) = simulator_for_resume(site, seed, resume);
@@ -156,44 +193,62 @@ fn run_simulator(
         {
             return "stopped".into();
         }
-        if tx.send(SourceMsg::Item(item)).is_err() {
+        if tx.send(SourceMsg::Item(item).into()).is_err() {
             return "stopped".into();
         }
     }
     "the simulation ended".into()
 }
 
-fn run_replay(path: &str, speed: f64, tx: &SyncSender<SourceMsg>, stop: &AtomicBool) -> String {
+/// Plays a recording from `from_ns` on; `(why it ended, whether it was read to a proper end)`.
+fn run_replay(
+    path: &str,
+    speed: f64,
+    from_ns: Option<i64>,
+    tx: &SyncSender<WeighMsg>,
+    stop: &AtomicBool,
+) -> (String, bool) {
     let mut source = match McapSource::open(path) {
         Ok(s) => s,
-        Err(e) => return format!("cannot open recording {path}: {e}"),
+        Err(e) => return (format!("cannot open recording {path}: {e}"), true),
     };
     let mut pacer = Pacer::new(speed);
+    let stopped = || ("stopped".to_string(), false);
     for item in source.by_ref() {
         match item {
             Ok(item) => {
-                if let SourceItem::Block(b) = &item
-                    && !pacer.wait(b.start_ns, stop)
-                {
-                    return "stopped".into();
+                if let SourceItem::Block(b) = &item {
+                    // Already processed before the restart: not paced, not sent.
+                    if from_ns.is_some_and(|f| b.start_ns < f) {
+                        if stop.load(Ordering::Relaxed) {
+                            return stopped();
+                        }
+                        continue;
+                    }
+                    if !pacer.wait(b.start_ns, stop) {
+                        return stopped();
+                    }
                 }
-                if tx.send(SourceMsg::Item(item)).is_err() {
-                    return "stopped".into();
+                if tx.send(SourceMsg::Item(item).into()).is_err() {
+                    return stopped();
                 }
             }
             Err(e) => tracing::warn!(error = %e, "skipped a bad item of the recording"),
         }
     }
     match source.end() {
-        Some(end) => format!("recording {path} ended: {end}"),
-        None => format!("recording {path} ended"),
+        Some(end) => (
+            format!("recording {path} ended: {end}"),
+            matches!(end, EndOfFile::Complete),
+        ),
+        None => (format!("recording {path} ended"), false),
     }
 }
 
 fn run_tcp(
     addr: String,
     capacity: usize,
-    tx: &SyncSender<SourceMsg>,
+    tx: &SyncSender<WeighMsg>,
     stop: &AtomicBool,
     runtime: tokio::runtime::Handle,
 ) -> String {
@@ -215,7 +270,7 @@ fn run_tcp(
             Err(_) => continue,
             Ok(None) => break format!("the TCP client for {addr} ended"),
             Ok(Some(FeedEvent::Item(item))) => {
-                if tx.send(SourceMsg::Item(item)).is_err() {
+                if tx.send(SourceMsg::Item(item).into()).is_err() {
                     break "stopped".into();
                 }
             }
@@ -225,7 +280,7 @@ fn run_tcp(
                     count = g.count,
                     "blocks lost on the feed"
                 );
-                if tx.send(SourceMsg::Lost(g.count)).is_err() {
+                if tx.send(SourceMsg::Lost(g.count).into()).is_err() {
                     break "stopped".into();
                 }
             }

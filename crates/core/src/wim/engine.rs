@@ -14,7 +14,7 @@ use super::axles::{self, AxleParams};
 use super::calibrate::Calibration;
 use super::fadfit::{self, FadFitParams};
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
-use super::offset::{NoiseTracker, ZeroTracker};
+use super::offset::{NoiseTracker, ZeroState, ZeroTracker};
 use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
 use super::weigh::{self, MosesParams};
 use super::{WimError, accel, speed};
@@ -952,4 +952,61 @@ pub fn match_truth(
     }
     out.sort();
     out
+}
+
+/// Restart support (issue 15): the engine's continuous state at a block boundary, so a restarted
+/// daemon continues with the same zero levels and noise instead of re-estimating them.
+impl WimEngine {
+    /// The state to save at a block boundary. Only meaningful as a resume point when
+    /// [`Self::is_idle`]: open events, the sample ring and the triggers are not part of it.
+    pub fn zero_state(&self) -> ZeroState {
+        ZeroState {
+            zero: self.zero.clone(),
+            noise: self.lanes.iter().map(|l| l.noise).collect(),
+            chi2: self.lanes.iter().map(|l| (l.chi2_sum, l.chi2_n)).collect(),
+            next_index: self.ring.next_index(),
+            expected_seq: self.expected_seq,
+        }
+    }
+
+    /// Continue from a saved [`ZeroState`] (on a fresh engine, before the first block): the next
+    /// block is weighed exactly as the engine that saved it would have weighed it, if it was idle.
+    pub fn restore_zero_state(&mut self, s: &ZeroState) -> Result<(), WimError> {
+        if s.noise.len() != self.lanes.len() || s.chi2.len() != self.lanes.len() {
+            return Err(WimError::ResumeState(format!(
+                "{} lanes saved, the site has {}",
+                s.noise.len(),
+                self.lanes.len()
+            )));
+        }
+        if !self.zero.continue_from(&s.zero) {
+            return Err(WimError::ResumeState(
+                "the saved zero levels are for another channel count".into(),
+            ));
+        }
+        for ((ls, n), (sum, count)) in self.lanes.iter_mut().zip(&s.noise).zip(&s.chi2) {
+            ls.noise.continue_from(n);
+            ls.chi2_sum = *sum;
+            ls.chi2_n = *count;
+            ls.trigger.reset();
+            ls.last_event = None;
+        }
+        self.ring.reset(s.next_index);
+        self.expected_seq = s.expected_seq;
+        Ok(())
+    }
+
+    /// No lane has an event open.
+    pub fn is_idle(&self) -> bool {
+        self.lanes.iter().all(|l| !l.trigger.is_active())
+    }
+
+    /// Start (with its pre-trigger margin), ns, of the earliest event still open.
+    pub fn open_event_start_ns(&self) -> Option<i64> {
+        self.lanes
+            .iter()
+            .filter_map(|l| l.trigger.active_start(&self.trig))
+            .min()
+            .map(|s| self.time_ns(s as f64))
+    }
 }

@@ -55,4 +55,6 @@ pub enum WimError {
     CalibrationFile(String),
     #[error("COST 323: {0}")]
     Cost323(String),
+    #[error("saved engine state does not fit the site: {0}")]
+    ResumeState(String),
 }

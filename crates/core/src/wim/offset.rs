@@ -5,9 +5,15 @@
 //! constant τ, updated only with samples taken while no lane has an event; it starts from the
 //! median of the first block (robust to a vehicle crossing it). The same idle samples give the
 //! noise variance of each lane's weighing sum, used by the trigger level and the reduced χ².
+//!
+//! Both trackers are serde types: their state goes into the daemon's checkpoint, so a restart
+//! continues with the zero levels it had instead of re-estimating them from a first block that
+//! may hold a vehicle (issue 15).
+
+use serde::{Deserialize, Serialize};
 
 /// Per-channel running baselines and per-signal idle noise.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ZeroTracker {
     alpha: f64,
     baseline: Vec<f64>,
@@ -57,15 +63,61 @@ impl ZeroTracker {
     pub fn reset(&mut self) {
         self.started = false;
     }
+
+    /// Continue from a saved tracker's baselines (its time constant is not taken: the
+    /// configuration decides it). `false`, and nothing changed, when the channel counts differ.
+    pub fn continue_from(&mut self, saved: &Self) -> bool {
+        if saved.baseline.len() != self.baseline.len() {
+            return false;
+        }
+        self.baseline.clone_from(&saved.baseline);
+        self.started = saved.started;
+        true
+    }
+}
+
+/// What a restarted engine needs to continue exactly where an uninterrupted one would be, at a
+/// block boundary where no event is open ([`super::WimEngine::zero_state`]): the zero levels,
+/// each lane's idle noise and its running reduced-χ² reference (the POOR_FIT flag), and the
+/// stream position (global sample index, expected next block seq).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZeroState {
+    pub zero: ZeroTracker,
+    /// Per lane, in site order.
+    pub noise: Vec<NoiseTracker>,
+    /// Per lane: (sum, count) of the reduced χ² of the fits not flagged POOR_FIT.
+    pub chi2: Vec<(f64, u64)>,
+    /// Global index of the next sample.
+    pub next_index: u64,
+    pub expected_seq: Option<u64>,
 }
 
 /// Running variance of an idle signal about its running mean (EMA of both), so a slowly
 /// recovering offset does not count as noise.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NoiseTracker {
     alpha: f64,
     mean: f64,
+    /// NaN before the first sample (JSON `null`).
+    #[serde(with = "nan_as_null")]
     var: f64,
+}
+
+/// An `f64` that may be NaN, as `null` in JSON (which has no NaN).
+pub(crate) mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_nan() {
+            s.serialize_none()
+        } else {
+            s.serialize_some(x)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 impl NoiseTracker {
@@ -109,6 +161,12 @@ impl NoiseTracker {
     pub fn variance(&self) -> f64 {
         self.var
     }
+
+    /// Continue from a saved tracker's mean and variance (the time constant stays this one's).
+    pub fn continue_from(&mut self, saved: &Self) {
+        self.mean = saved.mean;
+        self.var = saved.var;
+    }
 }
 
 #[cfg(test)]
@@ -137,6 +195,26 @@ mod tests {
         let mut z = ZeroTracker::new(1, 1.0, 512.0);
         z.start(&[xs]);
         assert_eq!(z.baseline(0), 5.0);
+    }
+
+    #[test]
+    fn trackers_round_trip_through_json_bit_exactly() {
+        let mut z = ZeroTracker::new(2, 2.0, 512.0);
+        z.start(&[vec![1.0 / 3.0, 0.1], vec![-7.25e-6]]);
+        z.update(0, 0.7);
+        let back: ZeroTracker = serde_json::from_str(&serde_json::to_string(&z).unwrap()).unwrap();
+        assert_eq!(back, z);
+        // A noise tracker before its first sample holds NaN, which JSON cannot: it is `null`.
+        let fresh = NoiseTracker::new(2.0, 512.0);
+        let text = serde_json::to_string(&fresh).unwrap();
+        assert!(text.contains("null"), "{text}");
+        let back: NoiseTracker = serde_json::from_str(&text).unwrap();
+        assert!(back.variance().is_nan());
+        let mut t = NoiseTracker::new(2.0, 512.0);
+        t.start(&[1.0, 2.0, 4.0]);
+        t.update(1.0 / 3.0);
+        let back: NoiseTracker = serde_json::from_str(&serde_json::to_string(&t).unwrap()).unwrap();
+        assert_eq!(back, t);
     }
 
     #[test]

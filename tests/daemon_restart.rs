@@ -1,0 +1,270 @@
+//! Restarts lose nothing (issue 15): the set of stored vehicles after any sequence of SIGTERMs
+//! and `kill -9`s of `bridgewatch run --replay` equals that of one uninterrupted
+//! `bridgewatch replay` of the same recording — same keys (time, lane) and bit-identical
+//! weights, speeds and flags.
+//!
+//! The recording is 10 minutes of dense traffic (80,000 vehicles/day, seed 3: about 150
+//! weighed vehicles, often one on the bridge), so a stop almost always falls while a vehicle is
+//! being weighed or just after one. The daemon runs the real binary with real signals (`kill`).
+//!
+//! - `a_truncated_recording_then_the_whole_file_stores_what_one_replay_does`: the issue's repro —
+//!   the first 85 % of the file's bytes until the source ends, SIGTERM, then the whole file.
+//!   Before the fix the vehicles just after the checkpoint were missing (the event in progress
+//!   was finished at the cut, then skipped; the zero level was re-estimated from a loaded block).
+//! - `fifty_random_kills_and_stops_store_what_one_replay_does`: 50 restarts at random moments
+//!   of a paced replay, each a `kill -9` or a SIGTERM at random, then one run to the end.
+//!
+//! TCP is not covered: a logger does not send again what the daemon had received before a
+//! restart (docs/tcp-feed.md), so a TCP restart is exact only up to the event in progress.
+
+use std::io::Read;
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use bridgewatch::store::{Store, VehicleQuery};
+
+const BIN: &str = env!("CARGO_BIN_EXE_bridgewatch");
+const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml");
+
+/// What must be identical: key, then the weighing results bit for bit.
+type Key = (i64, u8, u64, Vec<u64>, Option<u64>, u64, u32);
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A small deterministic generator (xorshift64*), so a failing sequence can be rerun.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+fn recording(dir: &Path) -> PathBuf {
+    let out = dir.join("dense.mcap");
+    let st = Command::new(BIN)
+        .args(["simulate", "--config", CONFIG, "--duration", "10min"])
+        .args(["--vehicles-per-day", "80000", "--seed", "3"])
+        .args(["--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    out
+}
+
+/// The stored vehicles of `db`, sorted.
+fn stored(db: &Path) -> Vec<Key> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let store = Store::open(db.to_str().unwrap()).await.unwrap();
+        let mut out = Vec::new();
+        let mut q = VehicleQuery {
+            limit: 1000,
+            ..VehicleQuery::default()
+        };
+        loop {
+            let page = store.list_vehicles(&q).await.unwrap();
+            for v in page.items {
+                let r = v.record;
+                out.push((
+                    r.time_ns,
+                    r.lane,
+                    r.strain.gvw_n.to_bits(),
+                    r.strain.axle_loads_n.iter().map(|x| x.to_bits()).collect(),
+                    r.acceleration.as_ref().map(|a| a.gvw_n.to_bits()),
+                    r.speed_mps.to_bits(),
+                    r.flags.0,
+                ));
+            }
+            match page.next {
+                Some(c) => q.after = Some(c),
+                None => break,
+            }
+        }
+        store.close().await;
+        out.sort();
+        out
+    })
+}
+
+/// One uninterrupted `bridgewatch replay` of `rec`.
+fn reference(dir: &Path, rec: &Path) -> Vec<Key> {
+    let db = dir.join("reference.db");
+    let st = Command::new(BIN)
+        .args(["replay", "--config", CONFIG, "--db", db.to_str().unwrap()])
+        .arg(rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let v = stored(&db);
+    assert!(v.len() > 100, "{} vehicles in the reference", v.len());
+    v
+}
+
+struct Daemon {
+    child: Child,
+    port: u16,
+}
+
+impl Daemon {
+    fn start(db: &Path, rec: &Path, speed: &str) -> Daemon {
+        let port = free_port();
+        let child = Command::new(BIN)
+            .args(["run", "--config", CONFIG])
+            .args(["--db", db.to_str().unwrap()])
+            .args(["--replay", rec.to_str().unwrap()])
+            .args(["--listen", &format!("127.0.0.1:{port}")])
+            .args(["--speed", speed])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        Daemon { child, port }
+    }
+
+    fn status(&self) -> Option<serde_json::Value> {
+        let url = format!("http://127.0.0.1:{}/api/v1/status", self.port);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async { reqwest::get(&url).await.ok()?.json().await.ok() })
+    }
+
+    fn wait_for(&mut self, what: &str, limit: Duration, f: impl Fn(&serde_json::Value) -> bool) {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.status()
+                && f(&s)
+            {
+                return;
+            }
+            if let Ok(Some(st)) = self.child.try_wait() {
+                panic!("the daemon exited ({st}) while waiting for {what}");
+            }
+            assert!(t0.elapsed() < limit, "timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn wait_source_end(&mut self) {
+        self.wait_for("the end of the source", Duration::from_secs(120), |s| {
+            s["ingest"]["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("source ended"))
+        });
+    }
+
+    /// Sends `signal` (`-TERM`, `-KILL`); exit code and stderr.
+    fn stop(mut self, signal: &str) -> (Option<i32>, String) {
+        let _ = Command::new("kill")
+            .args([signal, &self.child.id().to_string()])
+            .status();
+        let status = self.child.wait().unwrap();
+        let mut err = String::new();
+        if let Some(mut e) = self.child.stderr.take() {
+            let _ = e.read_to_string(&mut err);
+        }
+        (status.code(), err)
+    }
+}
+
+/// Differences between two sorted sets, for the failure message.
+fn diff(want: &[Key], got: &[Key]) -> String {
+    let missing: Vec<_> = want.iter().filter(|k| !got.contains(k)).collect();
+    let extra: Vec<_> = got.iter().filter(|k| !want.contains(k)).collect();
+    format!(
+        "{} stored, {} in the reference; missing {}: {:?}; extra {}: {:?}",
+        got.len(),
+        want.len(),
+        missing.len(),
+        missing.iter().map(|k| (k.0, k.1)).collect::<Vec<_>>(),
+        extra.len(),
+        extra.iter().map(|k| (k.0, k.1)).collect::<Vec<_>>(),
+    )
+}
+
+#[test]
+fn a_truncated_recording_then_the_whole_file_stores_what_one_replay_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let want = reference(dir.path(), &rec);
+    let bytes = std::fs::read(&rec).unwrap();
+    let part = dir.path().join("part.mcap");
+    std::fs::write(&part, &bytes[..bytes.len() * 85 / 100]).unwrap();
+
+    let db = dir.path().join("daemon.db");
+    let mut d = Daemon::start(&db, &part, "max");
+    d.wait_source_end();
+    let (code, err) = d.stop("-TERM");
+    assert_eq!(code, Some(0), "{err}");
+    let mut d = Daemon::start(&db, &rec, "max");
+    d.wait_source_end();
+    let (code, err) = d.stop("-TERM");
+    assert_eq!(code, Some(0), "{err}");
+    let got = stored(&db);
+    assert!(got == want, "{}", diff(&want, &got));
+}
+
+#[test]
+fn fifty_random_kills_and_stops_store_what_one_replay_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let want = reference(dir.path(), &rec);
+    let db = dir.path().join("daemon.db");
+    let mut rng = Rng(0x5EED_0015);
+    let (mut kills, mut terms) = (0, 0);
+    // 600 s of data at 20×: 30 s of ingest, spread over 50 runs of 0.1–1.3 s each.
+    for _ in 0..50 {
+        let mut d = Daemon::start(&db, &rec, "20");
+        d.wait_for("the API", Duration::from_secs(60), |_| true);
+        std::thread::sleep(Duration::from_millis(100 + rng.below(1200)));
+        if rng.below(2) == 0 {
+            let (code, _) = d.stop("-KILL");
+            assert_eq!(code, None, "killed by a signal");
+            kills += 1;
+        } else {
+            let (code, err) = d.stop("-TERM");
+            assert_eq!(code, Some(0), "{err}");
+            terms += 1;
+        }
+    }
+    let before_last = stored(&db).len();
+    let mut d = Daemon::start(&db, &rec, "max");
+    d.wait_source_end();
+    let (code, err) = d.stop("-TERM");
+    assert_eq!(code, Some(0), "{err}");
+    let got = stored(&db);
+    eprintln!(
+        "{kills} kill -9, {terms} SIGTERM; {before_last} of {} vehicles stored before the last run",
+        want.len()
+    );
+    assert!(kills >= 10 && terms >= 10);
+    assert!(
+        before_last < want.len(),
+        "every restart came after the end: the test proves nothing"
+    );
+    assert!(got == want, "{}", diff(&want, &got));
+}
