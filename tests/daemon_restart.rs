@@ -11,8 +11,15 @@
 //!   the first 85 % of the file's bytes until the source ends, SIGTERM, then the whole file.
 //!   Before the fix the vehicles just after the checkpoint were missing (the event in progress
 //!   was finished at the cut, then skipped; the zero level was re-estimated from a loaded block).
+//!   The second run is paced at 20×: it must reach the end in far less than the 25 s that
+//!   pacing the first 85 % again would take (issue 15 item 2: the pacer started at the file's
+//!   first block, not at the resume point).
 //! - `fifty_random_kills_and_stops_store_what_one_replay_does`: 50 restarts at random moments
 //!   of a paced replay, each a `kill -9` or a SIGTERM at random, then one run to the end.
+//! - `a_sequence_jump_of_the_feed_neither_hangs_nor_counts_as_lost_blocks` (item 3): a logger
+//!   sends seq 0, 5 and 10¹⁵; the 4 missing blocks are counted, the absurd jump is not, and
+//!   SIGTERM still stops the daemon (before: the weighing thread counted 10¹⁵ blocks one by one
+//!   at 100 % CPU and the daemon never exited).
 //!
 //! TCP is not covered: a logger does not send again what the daemon had received before a
 //! restart (docs/tcp-feed.md), so a TCP restart is exact only up to the event in progress.
@@ -129,13 +136,16 @@ struct Daemon {
 
 impl Daemon {
     fn start(db: &Path, rec: &Path, speed: &str) -> Daemon {
+        Self::start_with(db, &["--replay", rec.to_str().unwrap(), "--speed", speed])
+    }
+
+    fn start_with(db: &Path, source: &[&str]) -> Daemon {
         let port = free_port();
         let child = Command::new(BIN)
             .args(["run", "--config", CONFIG])
             .args(["--db", db.to_str().unwrap()])
-            .args(["--replay", rec.to_str().unwrap()])
+            .args(source)
             .args(["--listen", &format!("127.0.0.1:{port}")])
-            .args(["--speed", speed])
             .env("RUST_LOG", "info")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
@@ -220,10 +230,17 @@ fn a_truncated_recording_then_the_whole_file_stores_what_one_replay_does() {
     d.wait_source_end();
     let (code, err) = d.stop("-TERM");
     assert_eq!(code, Some(0), "{err}");
-    let mut d = Daemon::start(&db, &rec, "max");
+    // The rest (about 90 s of data) at 20×: ~4.5 s, plus start-up and reading the skipped part.
+    let t0 = Instant::now();
+    let mut d = Daemon::start(&db, &rec, "20");
     d.wait_source_end();
+    let took = t0.elapsed();
     let (code, err) = d.stop("-TERM");
     assert_eq!(code, Some(0), "{err}");
+    assert!(
+        took < Duration::from_secs(18),
+        "the resumed replay took {took:?}: it paced the part before the checkpoint again"
+    );
     let got = stored(&db);
     assert!(got == want, "{}", diff(&want, &got));
 }
@@ -267,4 +284,64 @@ fn fifty_random_kills_and_stops_store_what_one_replay_does() {
         "every restart came after the end: the test proves nothing"
     );
     assert!(got == want, "{}", diff(&want, &got));
+}
+
+#[test]
+fn a_sequence_jump_of_the_feed_neither_hangs_nor_counts_as_lost_blocks() {
+    use bridgewatch::model::{Block, ChannelSamples, SourceItem};
+    let block = |seq: u64| {
+        SourceItem::Block(Block {
+            seq,
+            start_ns: 1_388_534_400_000_000_000 + (seq % 1_000_000) as i64 * 1_000_000_000,
+            sample_rate_hz: 512,
+            channels: vec![ChannelSamples::all_valid(1, vec![0.0; 512])],
+            temperature_c: None,
+            temperature_age_s: None,
+        })
+    };
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    listener.set_nonblocking(true).unwrap();
+    let logger = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let listener = tokio::net::TcpListener::from_std(listener).unwrap();
+            let items = vec![block(0), block(5), block(1_000_000_000_000_000)];
+            let _ = bridgewatch::ingest::tcp::serve(&listener, items, serde_json::json!({})).await;
+            // Keep the listener (and the connection attempts) quiet until the test ends.
+            tokio::time::sleep(Duration::from_secs(20)).await;
+        });
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("tcp.db");
+    let mut d = Daemon::start_with(&db, &["--tcp", &addr]);
+    d.wait_for("the 4 lost blocks", Duration::from_secs(30), |s| {
+        s["ingest"]["dropped"].as_u64() == Some(4)
+    });
+    // Time for the weighing thread to meet the jump.
+    std::thread::sleep(Duration::from_secs(2));
+    let dropped = d.status().unwrap()["ingest"]["dropped"].as_u64();
+    let pid = d.child.id();
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let t0 = Instant::now();
+    let exited = loop {
+        if let Ok(Some(st)) = d.child.try_wait() {
+            break Some(st);
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = d.child.kill();
+            let _ = d.child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let st = exited.expect("SIGTERM did not stop the daemon within 20 s: the weighing thread hangs");
+    assert_eq!(st.code(), Some(0));
+    assert_eq!(dropped, Some(4), "the absurd jump must not count as lost blocks");
+    drop(logger);
 }
