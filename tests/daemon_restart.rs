@@ -340,8 +340,13 @@ fn a_sequence_jump_of_the_feed_neither_hangs_nor_counts_as_lost_blocks() {
         }
         std::thread::sleep(Duration::from_millis(100));
     };
-    let st = exited.expect("SIGTERM did not stop the daemon within 20 s: the weighing thread hangs");
+    let st =
+        exited.expect("SIGTERM did not stop the daemon within 20 s: the weighing thread hangs");
     assert_eq!(st.code(), Some(0));
-    assert_eq!(dropped, Some(4), "the absurd jump must not count as lost blocks");
+    assert_eq!(
+        dropped,
+        Some(4),
+        "the absurd jump must not count as lost blocks"
+    );
     drop(logger);
 }

@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::config::Site;
-use crate::config::daemon::SourceKind;
+use crate::config::daemon::Source;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -63,12 +63,10 @@ fn site_with_overrides(args: &RunArgs) -> anyhow::Result<Site> {
     let mut site = Site::load(&args.config)?;
     let d = &mut site.daemon;
     if let Some(p) = &args.replay {
-        d.source = SourceKind::Replay;
-        d.replay_path = Some(p.clone());
+        d.source = Source::Replay { path: p.clone() };
     }
     if let Some(a) = &args.tcp {
-        d.source = SourceKind::Tcp;
-        d.tcp_address = Some(a.clone());
+        d.source = Source::Tcp { address: a.clone() };
     }
     if let Some(s) = args.speed {
         d.speed = s;

@@ -33,7 +33,7 @@ use crate::api::error::ApiError;
 use crate::api::metrics::Metrics;
 use crate::api::state::{ApiConfig, AppState, Command, IngestStatus, Live};
 use crate::config::Site;
-use crate::config::daemon::SourceKind;
+use crate::config::daemon::{Source, SourceKind};
 use crate::ingest::mcap::RotatingRecorder;
 use crate::model::{NS_PER_S, SourceItem};
 use crate::monitor::Monitor;
@@ -46,7 +46,7 @@ use super::writer::{SavedState, Writer};
 
 /// What the writer receives from the weighing thread.
 enum WriterMsg {
-    Batch(Batch),
+    Batch(Box<Batch>),
     /// The source ended (a recording was read to its end, or it failed).
     SourceEnded(String),
 }
@@ -121,24 +121,22 @@ pub async fn run(
     let calibration = active_or_simulated_calibration(&site, &store).await?;
 
     let live = Arc::new(Live::default());
+    let kind = cfg.source.kind();
     let speed_factor = match cfg.source {
-        SourceKind::Tcp => None,
+        Source::Tcp { .. } => None,
         _ if cfg.speed == 1.0 => None,
         _ => Some(cfg.speed),
     };
-    let message = match (cfg.source, speed_factor) {
-        (SourceKind::Tcp, _) => format!(
-            "live TCP feed from {}",
-            cfg.tcp_address.as_deref().unwrap_or("?")
-        ),
-        (k, None) => format!("{} in real time", source_name(k)),
-        (k, Some(0.0)) => format!("{} as fast as the machine allows", source_name(k)),
-        (k, Some(f)) => format!("{} running {f}× accelerated", source_name(k)),
+    let message = match (&cfg.source, speed_factor) {
+        (Source::Tcp { address }, _) => format!("live TCP feed from {address}"),
+        (_, None) => format!("{} in real time", kind.name()),
+        (_, Some(0.0)) => format!("{} as fast as the machine allows", kind.name()),
+        (_, Some(f)) => format!("{} running {f}× accelerated", kind.name()),
     };
-    tracing::info!(source = source_name(cfg.source), "{message}");
+    tracing::info!(source = kind.name(), "{message}");
     live.update_ingest(|s| {
         *s = IngestStatus {
-            source: source_name(cfg.source).into(),
+            source: kind.name().into(),
             speed_factor,
             started_ns,
             message: Some(message.clone()),
@@ -187,7 +185,7 @@ pub async fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let (src_tx, src_rx) = sync_channel::<WeighMsg>(cfg.queue_capacity);
     let source_thread = source::spawn(
-        cfg.source,
+        cfg.source.clone(),
         &site,
         resume,
         resume_point.as_ref().map(|p| p.from_ns),
@@ -200,7 +198,7 @@ pub async fn run(
     let weigh_thread = {
         let ctx = WeighContext {
             site: site.clone(),
-            rewindable: cfg.source == SourceKind::Replay,
+            rewindable: kind == SourceKind::Replay,
             resume: resume_point.clone(),
             lost: lost.clone(),
             metrics: metrics.clone(),
@@ -267,7 +265,7 @@ pub async fn run(
                             live.update_ingest(|s| s.ready = true);
                         }
                         let weighed = !batch.vehicles.is_empty();
-                        writer.write(batch).await;
+                        writer.write(*batch).await;
                         if !weighed {
                             continue;
                         }
@@ -317,14 +315,6 @@ pub async fn run(
         "stopped cleanly"
     );
     Ok(summary)
-}
-
-fn source_name(k: SourceKind) -> &'static str {
-    match k {
-        SourceKind::Simulator => "simulator",
-        SourceKind::Replay => "replay",
-        SourceKind::Tcp => "tcp",
-    }
 }
 
 /// Feed gaps larger than this many blocks (a week of 1 s blocks) are not believed: a sequence
@@ -398,10 +388,11 @@ fn weigh_loop(
     });
     let mut last_send = Instant::now();
     let flush_every = Duration::from_secs(1);
-    let send = |b: Batch| tx.blocking_send(WriterMsg::Batch(b)).is_ok();
+    let send = |b: Batch| tx.blocking_send(WriterMsg::Batch(Box::new(b))).is_ok();
     loop {
         match rx.recv_timeout(Duration::from_millis(200)) {
             Ok(WeighMsg::Calibration(cal)) => {
+                let cal = *cal;
                 if let Err(e) = stage.set_calibration(site, cal.clone()) {
                     tracing::error!(error = %e, "the new calibration cannot be used; keeping the old one");
                 } else {
@@ -526,7 +517,9 @@ async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender
                 // In stream order on the weighing thread's channel; sent from a blocking task so
                 // that a full channel cannot stall the writer the weighing thread waits on.
                 let tx = weigh_tx.clone();
-                tokio::task::spawn_blocking(move || tx.send(WeighMsg::Calibration(Some(cal))));
+                tokio::task::spawn_blocking(move || {
+                    let _ = tx.send(WeighMsg::Calibration(Box::new(Some(cal))));
+                });
                 Ok::<_, ApiError>(())
             }
             .await;
@@ -550,7 +543,7 @@ async fn active_or_simulated_calibration(
         return Ok(Some(cal));
     }
     let n = site.daemon.calibration_trucks;
-    if site.daemon.source != SourceKind::Simulator || n == 0 {
+    if site.daemon.source != Source::Simulator || n == 0 {
         tracing::warn!(
             "no calibration in the database: weighing with the theoretical influence lines (records flagged UNCALIBRATED); run `bridgewatch calibrate --db`"
         );

@@ -16,7 +16,7 @@ use std::sync::mpsc::SyncSender;
 use std::time::{Duration, Instant};
 
 use crate::config::Site;
-use crate::config::daemon::SourceKind;
+use crate::config::daemon::Source;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
 use crate::model::{NS_PER_S, SourceItem};
@@ -47,7 +47,7 @@ pub enum SourceMsg {
 pub enum WeighMsg {
     Source(SourceMsg),
     /// Weigh with these influence lines from now on (`None`: the theoretical ones).
-    Calibration(Option<Calibration>),
+    Calibration(Box<Option<Calibration>>),
 }
 
 impl From<SourceMsg> for WeighMsg {
@@ -124,7 +124,7 @@ pub fn simulator_for_resume(site: &Site, seed: u64, resume: SimulatorResume) -> 
 /// `replay_from_ns`.
 #[allow(clippy::too_many_arguments)]
 pub fn spawn(
-    kind: SourceKind,
+    source: Source,
     site: &Site,
     resume: SimulatorResume,
     replay_from_ns: Option<i64>,
@@ -135,29 +135,17 @@ pub fn spawn(
     let site = site.clone();
     let cfg = site.daemon.clone();
     std::thread::Builder::new()
-        .name(format!("source-{kind:?}").to_lowercase())
+        .name(format!("source-{}", source.kind().name()))
         .spawn(move || {
-            let run = || match kind {
+            let run = || match &source {
                 // A live source cannot be read again: what was received is finished on a stop.
-                SourceKind::Simulator => (
+                Source::Simulator => (
                     run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop),
                     true,
                 ),
-                SourceKind::Replay => run_replay(
-                    cfg.replay_path.as_deref().unwrap_or_default(),
-                    cfg.speed,
-                    replay_from_ns,
-                    &tx,
-                    &stop,
-                ),
-                SourceKind::Tcp => (
-                    run_tcp(
-                        cfg.tcp_address.clone().unwrap_or_default(),
-                        cfg.queue_capacity,
-                        &tx,
-                        &stop,
-                        runtime,
-                    ),
+                Source::Replay { path } => run_replay(path, cfg.speed, replay_from_ns, &tx, &stop),
+                Source::Tcp { address } => (
+                    run_tcp(address.clone(), cfg.queue_capacity, &tx, &stop, runtime),
                     true,
                 ),
             };

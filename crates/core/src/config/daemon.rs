@@ -4,10 +4,15 @@
 //! Every field has a default, so that `bridgewatch run` with no arguments does its whole job on a
 //! fresh machine: the built-in simulator, accelerated, an SQLite file under `./data`, the API on
 //! the loopback interface. Command-line flags override these fields.
+//!
+//! The source is a tagged enum ([`Source`]): a replay always has its path and a TCP feed its
+//! address. The site file keeps its flat syntax (`source = "replay"`, `replay_path = …`); the
+//! section is read into a private flat form and converted, and a missing path or address is one
+//! of the problems [`DaemonConfig::validate`] names.
 
 use serde::{Deserialize, Serialize};
 
-/// Where the blocks come from.
+/// Which kind of source, as the site file names it (`source = "…"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SourceKind {
@@ -19,19 +24,49 @@ pub enum SourceKind {
     Tcp,
 }
 
+impl SourceKind {
+    /// The name the site file and the API use.
+    pub fn name(self) -> &'static str {
+        match self {
+            SourceKind::Simulator => "simulator",
+            SourceKind::Replay => "replay",
+            SourceKind::Tcp => "tcp",
+        }
+    }
+}
+
+/// Where the blocks come from.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Source {
+    /// The built-in VBI simulator playing the site's `[simulator]` traffic.
+    #[default]
+    Simulator,
+    /// An MCAP recording (site file: `replay_path`).
+    Replay { path: String },
+    /// A live logger speaking the TCP feed, `host:port` (site file: `tcp_address`,
+    /// docs/tcp-feed.md).
+    Tcp { address: String },
+}
+
+impl Source {
+    pub fn kind(&self) -> SourceKind {
+        match self {
+            Source::Simulator => SourceKind::Simulator,
+            Source::Replay { .. } => SourceKind::Replay,
+            Source::Tcp { .. } => SourceKind::Tcp,
+        }
+    }
+}
+
 /// The `[daemon]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(from = "DaemonSection", into = "DaemonSection")]
 pub struct DaemonConfig {
-    pub source: SourceKind,
+    pub source: Source,
     /// Data seconds per wall-clock second for the simulator and replay: 1 = real time, 60 = an
     /// hour of traffic per minute, 0 = as fast as the machine allows. A TCP feed is always real
     /// time.
     pub speed: f64,
-    /// Recording to replay when `source = "replay"`.
-    pub replay_path: Option<String>,
-    /// `host:port` of the logger when `source = "tcp"`.
-    pub tcp_address: Option<String>,
     /// SQLite database file (created with its directory if missing).
     pub database: String,
     /// Address the HTTP API listens on. Loopback by default; expose it through a reverse proxy.
@@ -54,10 +89,8 @@ pub struct DaemonConfig {
 impl Default for DaemonConfig {
     fn default() -> Self {
         Self {
-            source: SourceKind::Simulator,
+            source: Source::Simulator,
             speed: 60.0,
-            replay_path: None,
-            tcp_address: None,
             database: "data/bridgewatch.db".into(),
             listen: "127.0.0.1:8080".into(),
             record_dir: None,
@@ -80,11 +113,11 @@ impl DaemonConfig {
                 self.speed
             ));
         }
-        match self.source {
-            SourceKind::Replay if self.replay_path.as_deref().is_none_or(str::is_empty) => {
+        match &self.source {
+            Source::Replay { path } if path.is_empty() => {
                 out.push("daemon.replay_path is required when daemon.source = \"replay\"".into())
             }
-            SourceKind::Tcp if self.tcp_address.as_deref().is_none_or(str::is_empty) => {
+            Source::Tcp { address } if address.is_empty() => {
                 out.push("daemon.tcp_address is required when daemon.source = \"tcp\"".into())
             }
             _ => {}
@@ -105,5 +138,118 @@ impl DaemonConfig {
             out.push("daemon.snapshot_interval_s must be positive".into());
         }
         out
+    }
+}
+
+/// The section as the site file spells it: the source as a kind plus optional strings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct DaemonSection {
+    source: SourceKind,
+    speed: f64,
+    replay_path: Option<String>,
+    tcp_address: Option<String>,
+    database: String,
+    listen: String,
+    record_dir: Option<String>,
+    token_env: String,
+    queue_capacity: usize,
+    seed: u64,
+    calibration_trucks: usize,
+    snapshot_interval_s: f64,
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        DaemonConfig::default().into()
+    }
+}
+
+impl From<DaemonSection> for DaemonConfig {
+    fn from(f: DaemonSection) -> Self {
+        // A missing path or address becomes an empty one, which `validate` reports.
+        let source = match f.source {
+            SourceKind::Simulator => Source::Simulator,
+            SourceKind::Replay => Source::Replay {
+                path: f.replay_path.unwrap_or_default(),
+            },
+            SourceKind::Tcp => Source::Tcp {
+                address: f.tcp_address.unwrap_or_default(),
+            },
+        };
+        Self {
+            source,
+            speed: f.speed,
+            database: f.database,
+            listen: f.listen,
+            record_dir: f.record_dir,
+            token_env: f.token_env,
+            queue_capacity: f.queue_capacity,
+            seed: f.seed,
+            calibration_trucks: f.calibration_trucks,
+            snapshot_interval_s: f.snapshot_interval_s,
+        }
+    }
+}
+
+impl From<DaemonConfig> for DaemonSection {
+    fn from(c: DaemonConfig) -> Self {
+        let kind = c.source.kind();
+        let (replay_path, tcp_address) = match c.source {
+            Source::Simulator => (None, None),
+            Source::Replay { path } => (Some(path), None),
+            Source::Tcp { address } => (None, Some(address)),
+        };
+        Self {
+            source: kind,
+            speed: c.speed,
+            replay_path,
+            tcp_address,
+            database: c.database,
+            listen: c.listen,
+            record_dir: c.record_dir,
+            token_env: c.token_env,
+            queue_capacity: c.queue_capacity,
+            seed: c.seed,
+            calibration_trucks: c.calibration_trucks,
+            snapshot_interval_s: c.snapshot_interval_s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_flat_site_file_syntax_reads_into_the_tagged_source_and_back() {
+        let c: DaemonConfig =
+            toml::from_str("source = \"replay\"\nreplay_path = \"a.mcap\"\nspeed = 0").unwrap();
+        assert_eq!(
+            c.source,
+            Source::Replay {
+                path: "a.mcap".into()
+            }
+        );
+        assert!(c.validate().is_empty());
+        let c: DaemonConfig = toml::from_str("source = \"tcp\"\ntcp_address = \"h:1\"").unwrap();
+        assert_eq!(
+            c.source,
+            Source::Tcp {
+                address: "h:1".into()
+            }
+        );
+        let back = toml::to_string(&c).unwrap();
+        assert!(back.contains("source = \"tcp\"") && back.contains("tcp_address = \"h:1\""));
+        let c: DaemonConfig = toml::from_str("").unwrap();
+        assert_eq!(c, DaemonConfig::default());
+        // A replay without its path is named as a problem, not lost.
+        let c: DaemonConfig = toml::from_str("source = \"replay\"").unwrap();
+        assert!(
+            c.validate()
+                .iter()
+                .any(|p| p.contains("daemon.replay_path is required"))
+        );
+        assert!(toml::from_str::<DaemonConfig>("sorce = \"tcp\"").is_err());
     }
 }

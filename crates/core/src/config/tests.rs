@@ -144,6 +144,6 @@ fn the_deploy_example_site_file_validates() {
         "/../../deploy/site.example.toml"
     );
     let site = Site::load(path).unwrap();
-    assert_eq!(site.daemon.source, daemon::SourceKind::Tcp);
+    assert_eq!(site.daemon.source.kind(), daemon::SourceKind::Tcp);
     assert_eq!(site.alert.receivers.len(), 1);
 }
