@@ -160,9 +160,6 @@ impl Writer {
 
     /// Writes the checkpoint alone (after an acknowledgement changed the monitor).
     pub async fn save_checkpoint(&self) -> Result<(), crate::store::StoreError> {
-        if self.position.1.is_none() {
-            return Ok(());
-        }
         self.store.save_checkpoint(&self.checkpoint()).await
     }
 
