@@ -18,7 +18,6 @@ use crate::alert::Alerter;
 use crate::api::metrics::Metrics;
 use crate::api::state::Live;
 use crate::config::Site;
-use crate::model::NS_PER_S;
 use crate::monitor::alarms::{AlarmEvent, AlarmState as MonitorAlarmState};
 use crate::monitor::{Monitor, MonitorState};
 use crate::store::{AlarmState, AlertNotice, Checkpoint, IngestBatch, Store};
