@@ -752,12 +752,14 @@ async fn bad_input_gets_a_4xx_json_error() {
     let ro = fixture(None, Daemon::Answers, ApiConfig::default()).await;
     let r = post(&ro.app, "/api/v1/alarms/1/ack", Some(TOKEN), "").await;
     assert_eq!(r.error(StatusCode::FORBIDDEN), "forbidden");
+    // It names the setting that exists (`[daemon] token_env`, the environment variable), not an
+    // `[api] token` setting that does not.
+    let msg = r.json()["error"]["message"].as_str().unwrap().to_string();
     assert!(
-        r.json()["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("token")
+        msg.contains("token_env") && msg.contains("BRIDGEWATCH_TOKEN"),
+        "{msg}"
     );
+    assert!(!msg.contains("[api]"), "{msg}");
 }
 
 #[tokio::test]

@@ -117,8 +117,10 @@ pub fn code_of(status: StatusCode) -> &'static str {
         408 => "timeout",
         409 => "conflict",
         413 => "payload_too_large",
+        414 => "uri_too_long",
         415 => "unsupported_media_type",
         422 => "unprocessable",
+        431 => "headers_too_large",
         503 => "unavailable",
         s if s >= 500 => "internal",
         _ => "error",
@@ -203,6 +205,46 @@ impl From<crate::monitor::MonitorError> for ApiError {
             M::InvalidConfig(_) | M::StateMismatch(_) => ApiError::Internal(e.to_string()),
         }
     }
+}
+
+/// A complete HTTP/1.1 response (head and JSON body) for what hyper refuses before the router
+/// sees a request: 400 (unparsable request line or header), 414 (URI too long), 431 (request
+/// head too large). The connection is closed after it, as hyper does.
+pub fn http_layer_response(status: u16) -> Vec<u8> {
+    let message = match status {
+        414 => "the request URI is too long",
+        431 => "the request head (request line and headers) is too large",
+        _ => "the request could not be parsed as HTTP/1.1",
+    };
+    raw_response(status, message)
+}
+
+/// The response to a connection over the API's connection cap (`api_max_connections`).
+pub fn over_capacity_response(cap: usize) -> Vec<u8> {
+    raw_response(
+        503,
+        &format!("the API has {cap} open connections, its limit; retry later"),
+    )
+}
+
+fn raw_response(status: u16, message: &str) -> Vec<u8> {
+    let status = StatusCode::from_u16(status).unwrap_or(StatusCode::BAD_REQUEST);
+    let body = serde_json::to_vec(&ErrorBody {
+        error: ErrorDetail {
+            code: code_of(status),
+            message,
+        },
+    })
+    .unwrap_or_default();
+    let mut out = format!(
+        "HTTP/1.1 {} {}\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+        status.as_u16(),
+        status.canonical_reason().unwrap_or("Error"),
+        body.len()
+    )
+    .into_bytes();
+    out.extend_from_slice(&body);
+    out
 }
 
 /// Rewrites every error response that is not already JSON (axum's 404/405, the body-limit 413,

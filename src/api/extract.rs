@@ -66,9 +66,10 @@ impl FromRequestParts<AppState> for Authorized {
     ) -> Result<Self, Self::Rejection> {
         let Some(expected) = state.config.token.as_deref().filter(|t| !t.is_empty()) else {
             return Err(ApiError::Forbidden(
-                "state-changing requests are disabled because no API token is configured; set \
-                 the daemon's API token (the `[api] token` setting, or its environment \
-                 override) and send it as `Authorization: Bearer <token>`"
+                "state-changing requests are disabled because no API token is configured; start \
+                 the daemon with the token in the environment variable named by `[daemon] \
+                 token_env` in the site file (default BRIDGEWATCH_TOKEN) and send it as \
+                 `Authorization: Bearer <token>`"
                     .into(),
             ));
         };

@@ -16,6 +16,7 @@ pub mod extract;
 pub mod metrics;
 pub mod openapi;
 pub mod routes;
+pub mod server;
 pub mod state;
 
 use std::future::Future;
@@ -100,8 +101,9 @@ async fn fallback(uri: axum::http::Uri) -> ApiError {
     ))
 }
 
-/// Serves [`router`] on `listener` until `shutdown` completes, then finishes the requests in
-/// flight.
+/// Serves [`router`] on `listener` until `shutdown` completes, then lets the requests in flight
+/// finish for at most [`ApiConfig::shutdown_timeout`]; with the header and idle timeouts and the
+/// connection cap of `state.config` (`server.rs`).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: AppState,
@@ -110,7 +112,6 @@ pub async fn serve(
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, "HTTP API listening");
     }
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown)
-        .await
+    let config = ApiConfig::clone(&state.config);
+    server::serve_with_limits(listener, router(state), &config, shutdown).await
 }

@@ -47,16 +47,39 @@ pub struct ApiConfig {
     pub request_timeout: Duration,
     /// Base URL of this API as operators reach it (used in the OpenAPI `servers` entry).
     pub external_url: String,
+    /// A request head must be complete within this from the moment the server waits for it
+    /// (new connection, or the next request on a kept-alive one); then the connection closes.
+    pub header_timeout: Duration,
+    /// A connection on which no byte moves for this long is closed.
+    pub idle_timeout: Duration,
+    /// Connections served at once; one more is answered 503 and closed.
+    pub max_connections: usize,
+    /// On shutdown, open connections get this long to finish; the rest are dropped.
+    pub shutdown_timeout: Duration,
 }
 
 impl Default for ApiConfig {
-    /// No token (read-only API), 1 MiB bodies, 10 s per request, the default loopback address.
+    /// No token (read-only API), 1 MiB bodies, 10 s per request, the default loopback address,
+    /// and the `[daemon]` defaults for the connection limits (10 s header, 60 s idle, 256
+    /// connections, 10 s shutdown deadline).
     fn default() -> Self {
+        Self::from_daemon(&crate::config::daemon::DaemonConfig::default())
+    }
+}
+
+impl ApiConfig {
+    /// The connection limits from the site file's `[daemon]` section; no token, the default
+    /// body limit (1 MiB), request timeout (10 s) and external URL.
+    pub fn from_daemon(d: &crate::config::daemon::DaemonConfig) -> Self {
         Self {
             token: None,
             body_limit_bytes: 1 << 20,
             request_timeout: Duration::from_secs(10),
             external_url: "http://127.0.0.1:8080".to_string(),
+            header_timeout: Duration::from_secs_f64(d.api_header_timeout_s),
+            idle_timeout: Duration::from_secs_f64(d.api_idle_timeout_s),
+            max_connections: d.api_max_connections,
+            shutdown_timeout: Duration::from_secs_f64(d.api_shutdown_timeout_s),
         }
     }
 }

@@ -161,7 +161,7 @@ pub async fn run(
         config: Arc::new(ApiConfig {
             token,
             external_url: site.alert.external_url.clone(),
-            ..ApiConfig::default()
+            ..ApiConfig::from_daemon(&cfg)
         }),
         metrics: metrics.clone(),
         commands: cmd_tx,

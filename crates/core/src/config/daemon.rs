@@ -49,6 +49,22 @@ pub struct DaemonConfig {
     pub calibration_trucks: usize,
     /// Store an indicator snapshot in the history at most this often, in data seconds.
     pub snapshot_interval_s: f64,
+    /// The API closes a connection whose request head is not complete this many seconds after
+    /// the server started waiting for it (a new connection, or the next request on a kept-alive
+    /// one). Default 10.
+    pub api_header_timeout_s: f64,
+    /// The API closes a connection on which no byte moved for this many seconds. Default 60;
+    /// must exceed the 10 s request timeout.
+    pub api_idle_timeout_s: f64,
+    /// Connections the API serves at once; one more is answered 503 and closed. Default 256
+    /// (the systemd unit's `LimitNOFILE=4096` leaves room for the store, the feed and webhooks).
+    pub api_max_connections: usize,
+    /// On shutdown, open API connections get this many seconds to finish; the rest are dropped.
+    /// Default 10 (the unit's `TimeoutStopSec=60` covers it plus the pipeline drain).
+    pub api_shutdown_timeout_s: f64,
+    /// `/api/v1/ready` and `bridgewatch_ready` turn not-ready when no block has arrived for this
+    /// many wall-clock seconds (a dead feed). Default 30.
+    pub stale_after_s: f64,
 }
 
 impl Default for DaemonConfig {
@@ -66,6 +82,11 @@ impl Default for DaemonConfig {
             seed: 7,
             calibration_trucks: 10,
             snapshot_interval_s: 3600.0,
+            api_header_timeout_s: 10.0,
+            api_idle_timeout_s: 60.0,
+            api_max_connections: 256,
+            api_shutdown_timeout_s: 10.0,
+            stale_after_s: 30.0,
         }
     }
 }
@@ -103,6 +124,30 @@ impl DaemonConfig {
         }
         if !(self.snapshot_interval_s.is_finite() && self.snapshot_interval_s > 0.0) {
             out.push("daemon.snapshot_interval_s must be positive".into());
+        }
+        for (name, v) in [
+            ("api_header_timeout_s", self.api_header_timeout_s),
+            ("api_shutdown_timeout_s", self.api_shutdown_timeout_s),
+            ("stale_after_s", self.stale_after_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < 1e9) {
+                out.push(format!(
+                    "daemon.{name} must be a positive number of seconds, got {v}"
+                ));
+            }
+        }
+        // The idle timeout must leave a slow handler its 10 s request timeout.
+        if !(self.api_idle_timeout_s.is_finite()
+            && self.api_idle_timeout_s > 10.0
+            && self.api_idle_timeout_s < 1e9)
+        {
+            out.push(format!(
+                "daemon.api_idle_timeout_s must exceed the 10 s request timeout, got {}",
+                self.api_idle_timeout_s
+            ));
+        }
+        if self.api_max_connections == 0 {
+            out.push("daemon.api_max_connections must be at least 1".into());
         }
         out
     }
