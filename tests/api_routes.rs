@@ -1524,3 +1524,336 @@ async fn dashboard_is_served_compiled_in_with_etags() {
     let missing = get(&f.app, "/dashboard/nope.js").await;
     assert_eq!(missing.error(StatusCode::NOT_FOUND), "not_found");
 }
+
+/// A small JSON-schema validator for the subset `/openapi.json` uses (`$ref`, `type` with
+/// `null`, `const`, `enum`, `oneOf`, `properties`/`required`, `additionalProperties`, `items`,
+/// `minimum`/`maximum`, `minLength`): every violation, with its JSON path.
+fn violations(doc: &Value, schema: &Value, v: &Value, path: &str, out: &mut Vec<String>) {
+    if let Some(r) = schema.get("$ref").and_then(Value::as_str) {
+        let name = r.trim_start_matches("#/components/schemas/");
+        let target = &doc["components"]["schemas"][name];
+        assert!(!target.is_null(), "dangling $ref {r}");
+        return violations(doc, target, v, path, out);
+    }
+    if let Some(c) = schema.get("const")
+        && c != v
+    {
+        out.push(format!("{path}: {v} is not the constant {c}"));
+    }
+    if let Some(e) = schema.get("enum").and_then(Value::as_array)
+        && !e.contains(v)
+    {
+        out.push(format!("{path}: {v} not in {e:?}"));
+    }
+    if let Some(alts) = schema.get("oneOf").and_then(Value::as_array) {
+        let ok = alts
+            .iter()
+            .filter(|a| {
+                let mut o = Vec::new();
+                violations(doc, a, v, path, &mut o);
+                o.is_empty()
+            })
+            .count();
+        if ok != 1 {
+            out.push(format!(
+                "{path}: {v} matches {ok} of oneOf's {}",
+                alts.len()
+            ));
+        }
+    }
+    if let Some(t) = schema.get("type") {
+        let types: Vec<&str> = match t {
+            Value::String(s) => vec![s.as_str()],
+            Value::Array(a) => a.iter().filter_map(Value::as_str).collect(),
+            _ => vec![],
+        };
+        let is = |t: &str| match t {
+            "null" => v.is_null(),
+            "boolean" => v.is_boolean(),
+            "integer" => v.is_i64() || v.is_u64(),
+            "number" => v.is_number(),
+            "string" => v.is_string(),
+            "array" => v.is_array(),
+            "object" => v.is_object(),
+            _ => false,
+        };
+        if !types.iter().any(|t| is(t)) {
+            out.push(format!("{path}: {v} is not of type {types:?}"));
+            return;
+        }
+    }
+    if let Some(x) = v.as_f64() {
+        if let Some(m) = schema.get("minimum").and_then(Value::as_f64)
+            && x < m
+        {
+            out.push(format!("{path}: {x} < minimum {m}"));
+        }
+        if let Some(m) = schema.get("maximum").and_then(Value::as_f64)
+            && x > m
+        {
+            out.push(format!("{path}: {x} > maximum {m}"));
+        }
+    }
+    if let (Some(s), Some(m)) = (v.as_str(), schema.get("minLength").and_then(Value::as_u64))
+        && (s.chars().count() as u64) < m
+    {
+        out.push(format!("{path}: {s:?} shorter than {m}"));
+    }
+    if let Some(o) = v.as_object() {
+        for req in schema
+            .get("required")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            let k = req.as_str().unwrap();
+            if !o.contains_key(k) {
+                out.push(format!("{path}: required property {k:?} missing"));
+            }
+        }
+        let props = schema.get("properties").and_then(Value::as_object);
+        for (k, x) in o {
+            match props.and_then(|p| p.get(k)) {
+                Some(s) => violations(doc, s, x, &format!("{path}.{k}"), out),
+                None => match schema.get("additionalProperties") {
+                    Some(Value::Bool(false)) => out.push(format!("{path}: unexpected {k:?}")),
+                    Some(s @ Value::Object(_)) => {
+                        violations(doc, s, x, &format!("{path}.{k}"), out)
+                    }
+                    _ => {}
+                },
+            }
+        }
+    }
+    if let (Some(a), Some(items)) = (v.as_array(), schema.get("items")) {
+        for (i, x) in a.iter().enumerate() {
+            violations(doc, items, x, &format!("{path}[{i}]"), out);
+        }
+    }
+}
+
+#[test]
+fn the_schema_validator_catches_what_it_should() {
+    let doc = api::openapi::document("http://x");
+    let vehicle = json!({"$ref": "#/components/schemas/Vehicle"});
+    let mut out = Vec::new();
+    violations(&doc, &vehicle, &json!({"id": "1"}), "$", &mut out);
+    assert!(
+        out.iter().any(|e| e.contains("required property \"lane\"")),
+        "{out:?}"
+    );
+    assert!(out.iter().any(|e| e.contains("$.id")), "{out:?}");
+    let mut out = Vec::new();
+    let alarm_state = json!({"$ref": "#/components/schemas/Alarm"});
+    violations(
+        &doc,
+        &alarm_state,
+        &json!({"state": "exploded"}),
+        "$",
+        &mut out,
+    );
+    assert!(out.iter().any(|e| e.contains("not in")), "{out:?}");
+    let mut out = Vec::new();
+    violations(
+        &doc,
+        &json!({"oneOf": [{"type": "integer"}, {"type": "null"}]}),
+        &json!(1.5),
+        "$",
+        &mut out,
+    );
+    assert_eq!(out.len(), 1, "{out:?}");
+}
+
+/// Values to try for a parameter of `schema`: valid ones, edges and garbage.
+fn candidates(schema: &Value) -> Vec<String> {
+    let mut v: Vec<String> = vec!["".into(), "x".into(), "-1".into(), "0".into()];
+    if let Some(e) = schema.get("enum").and_then(Value::as_array) {
+        v.extend(e.iter().filter_map(Value::as_str).map(str::to_string));
+        v.push("bogus".into());
+    }
+    match schema.get("type").and_then(Value::as_str) {
+        Some("integer") => v.extend(
+            [
+                "1",
+                "2",
+                "3",
+                "100",
+                "255",
+                "256",
+                "1001",
+                "10000",
+                "20001",
+                "9223372036854775807",
+                "9223372036854775808",
+                "1.5",
+                "1e3",
+            ]
+            .map(String::from),
+        ),
+        Some("number") => v.extend(
+            [
+                "1", "20", "50", "1000", "1001", "NaN", "inf", "1e400", "-0", "220.5",
+            ]
+            .map(String::from),
+        ),
+        Some("boolean") => v.extend(["true", "false", "yes"].map(String::from)),
+        Some("string") => v.extend(
+            [
+                "113",
+                "12",
+                "1796083207000000000:2",
+                ":",
+                "1:",
+                "a:b",
+                "%00",
+                "%C3%28",
+                "ĺ",
+            ]
+            .map(String::from),
+        ),
+        _ => {}
+    }
+    if schema.get("oneOf").is_some() {
+        v.extend(
+            [
+                "1796083200000000000",
+                "1796083500000000000",
+                "1796083200000000000.5",
+                "2026-12-01T00:00:00Z",
+                "2026-12-01T00:10:00%2B02:00",
+                "2026-02-30T00:00:00Z",
+                "9223372036854775807",
+                "-9223372036854775808",
+                "99999999999999999999",
+            ]
+            .map(String::from),
+        );
+    }
+    v
+}
+
+/// The OpenAPI document walked as a property test (schemathesis' job, in `cargo test`): for
+/// every GET operation, requests with pseudo-random combinations of its documented parameters
+/// (valid values, edges, garbage, unknown parameters) against a populated store must never
+/// answer 5xx (but a documented 503), must answer a status the operation documents, and a body
+/// that validates against the schema it declares for that status.
+#[tokio::test]
+async fn every_response_matches_its_openapi_schema() {
+    let f = fx().await;
+    // Something in every table: a live and two stored snapshots, an alarm, a calibration.
+    f.live.set_snapshot(Some(snapshot(DEC1_NS + 100 * S)));
+    for k in 0..2 {
+        let snap = serde_json::to_value(snapshot(DEC1_NS + k * 60 * S)).unwrap();
+        f.store
+            .insert_snapshot(DEC1_NS + k * 60 * S, &snap)
+            .await
+            .unwrap();
+    }
+    fire(&f.store, "std_ratio_high", DEC1_NS + 50 * S).await;
+    let cal = calibration(&f.site);
+    let r = post(&f.app, "/api/v1/calibrations", Some(TOKEN), cal.to_json()).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+
+    let doc = get(&f.app, "/openapi.json").await.json();
+    let mut seed: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut rnd = move |n: usize| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed % n as u64) as usize
+    };
+    let mut requests = 0;
+    let mut by_status: BTreeMap<u16, usize> = BTreeMap::new();
+    let mut problems = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        let Some(op) = item.get("get") else { continue };
+        if path == "/metrics" {
+            continue;
+        }
+        let params: Vec<&Value> = op["parameters"].as_array().into_iter().flatten().collect();
+        let path_params: Vec<&&Value> = params.iter().filter(|p| p["in"] == "path").collect();
+        let query_params: Vec<&&Value> = params.iter().filter(|p| p["in"] == "query").collect();
+        let rounds = if params.is_empty() { 1 } else { 60 };
+        for round in 0..rounds {
+            let mut uri = path.clone();
+            for p in &path_params {
+                let c = candidates(&p["schema"]);
+                let value = if round % 3 == 0 {
+                    "1".to_string()
+                } else {
+                    c[rnd(c.len())].clone()
+                };
+                let value = if value.is_empty() { "1".into() } else { value };
+                uri = uri.replace(&format!("{{{}}}", p["name"].as_str().unwrap()), &value);
+            }
+            let mut query = Vec::new();
+            if round > 0 {
+                for p in &query_params {
+                    if rnd(3) == 0 {
+                        let c = candidates(&p["schema"]);
+                        query.push(format!(
+                            "{}={}",
+                            p["name"].as_str().unwrap(),
+                            c[rnd(c.len())]
+                        ));
+                    }
+                }
+                if rnd(15) == 0 {
+                    query.push("unknown=1".into());
+                }
+            }
+            if !query.is_empty() {
+                uri = format!("{uri}?{}", query.join("&"));
+            }
+            let resp = get(&f.app, &uri).await;
+            requests += 1;
+            let code = resp.status.as_u16();
+            *by_status.entry(code).or_default() += 1;
+            let declared = &op["responses"][code.to_string()];
+            if declared.is_null() {
+                problems.push(format!(
+                    "GET {uri}: undocumented status {code}: {}",
+                    resp.text
+                ));
+                continue;
+            }
+            if resp.status.is_server_error() && code != 503 {
+                problems.push(format!("GET {uri}: {code}: {}", resp.text));
+            }
+            if !resp.content_type.starts_with("application/json") {
+                if !(resp.content_type.starts_with("text/csv")
+                    && !declared["content"]["text/csv"].is_null())
+                {
+                    problems.push(format!(
+                        "GET {uri}: {code} with content type {}",
+                        resp.content_type
+                    ));
+                }
+                continue;
+            }
+            let schema = &declared["content"]["application/json"]["schema"];
+            let mut out = Vec::new();
+            violations(&doc, schema, &resp.json(), "$", &mut out);
+            for o in out.into_iter().take(3) {
+                problems.push(format!("GET {uri}: {code}: {o}"));
+            }
+        }
+    }
+    eprintln!("{requests} requests, statuses {by_status:?}");
+    assert!(requests > 700, "{requests}");
+    // Both success and refusal were exercised.
+    assert!(
+        by_status.get(&200).copied().unwrap_or(0) > 200,
+        "{by_status:?}"
+    );
+    assert!(
+        by_status.get(&400).copied().unwrap_or(0) > 200,
+        "{by_status:?}"
+    );
+    assert!(
+        problems.is_empty(),
+        "{} problems:\n{}",
+        problems.len(),
+        problems.join("\n")
+    );
+}
