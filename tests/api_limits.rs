@@ -29,7 +29,7 @@ fn raise_fd_limit() -> u64 {
             r.rlim_cur = want;
             assert_eq!(libc::setrlimit(libc::RLIMIT_NOFILE, &r), 0);
         }
-        r.rlim_cur as u64
+        r.rlim_cur
     }
 }
 

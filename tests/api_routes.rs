@@ -15,7 +15,9 @@ use tokio::sync::mpsc;
 use tower::ServiceExt;
 
 use bridgewatch::alert::{AlertConfig, Dispatcher, Receiver};
-use bridgewatch::api::{self, ApiConfig, ApiError, AppState, Command, IngestStatus, Live, Metrics};
+use bridgewatch::api::{
+    self, ApiConfig, AppState, Command, CommandError, IngestStatus, Live, Metrics,
+};
 use bridgewatch::config::Site;
 use bridgewatch::config::monitor::Statistic;
 use bridgewatch::model::{EventSignals, RejectedEvent, VehicleRecord, WarningFlags, WeighResult};
@@ -129,11 +131,14 @@ async fn fixture(token: Option<&str>, daemon: Daemon, config: ApiConfig) -> Fx {
                     let r = s2
                         .acknowledge_alarm(alarm_id, &by, now_ns())
                         .await
-                        .map_err(ApiError::from);
+                        .map_err(CommandError::from);
                     let _ = reply.send(r);
                 }
                 Command::ActivateCalibration { id, reply } => {
-                    let r = s2.activate_calibration(id).await.map_err(ApiError::from);
+                    let r = s2
+                        .activate_calibration(id)
+                        .await
+                        .map_err(CommandError::from);
                     let _ = reply.send(r);
                 }
             }
@@ -1821,9 +1826,9 @@ async fn every_response_matches_its_openapi_schema() {
                 problems.push(format!("GET {uri}: {code}: {}", resp.text));
             }
             if !resp.content_type.starts_with("application/json") {
-                if !(resp.content_type.starts_with("text/csv")
-                    && !declared["content"]["text/csv"].is_null())
-                {
+                let documented_csv = resp.content_type.starts_with("text/csv")
+                    && !declared["content"]["text/csv"].is_null();
+                if !documented_csv {
                     problems.push(format!(
                         "GET {uri}: {code} with content type {}",
                         resp.content_type
@@ -1856,4 +1861,62 @@ async fn every_response_matches_its_openapi_schema() {
         problems.len(),
         problems.join("\n")
     );
+}
+
+#[tokio::test]
+async fn a_dead_feed_turns_readiness_off() {
+    // Threshold 30 s (the default): a block 5 s ago is ready, one 31 s ago is a dead feed.
+    let f = fx().await;
+    let set_last = |age_s: i64| {
+        f.live.update_ingest(|s| {
+            *s = IngestStatus {
+                source: "tcp".into(),
+                started_ns: now_ns() - 3600 * S,
+                last_block_ns: Some(now_ns() - age_s * S),
+                last_block_wall_ns: Some(now_ns() - age_s * S),
+                blocks: 100,
+                ready: true,
+                message: Some("live TCP feed from logger:9000".into()),
+                ..IngestStatus::default()
+            }
+        })
+    };
+    set_last(5);
+    let r = get(&f.app, "/api/v1/ready").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    let st = get(&f.app, "/api/v1/status").await.json();
+    let age = st["ingest"]["seconds_since_last_block"].as_f64().unwrap();
+    assert!((5.0..6.0).contains(&age), "{age}");
+    assert_eq!(st["ingest"]["stale_after_s"], 30.0);
+    assert_eq!(st["ingest"]["ready"], true);
+    let m = get(&f.app, "/metrics").await.text;
+    assert!(m.contains("bridgewatch_ready 1"), "{m}");
+
+    set_last(31);
+    let r = get(&f.app, "/api/v1/ready").await;
+    assert_eq!(r.error(StatusCode::SERVICE_UNAVAILABLE), "not_ready");
+    assert!(r.text.contains("no data"), "{}", r.text);
+    let st = get(&f.app, "/api/v1/status").await.json();
+    assert_eq!(st["ingest"]["ready"], false);
+    let m = get(&f.app, "/metrics").await.text;
+    assert!(m.contains("bridgewatch_ready 0"), "{m}");
+    let line = m
+        .lines()
+        .find(|l| l.starts_with("bridgewatch_seconds_since_last_block "))
+        .expect("the staleness gauge");
+    let v: f64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!((31.0..32.0).contains(&v), "{line}");
+
+    // A configured threshold: 60 s keeps a 31-s-old block ready.
+    let mut g = fixture(Some(TOKEN), Daemon::Answers, ApiConfig::default()).await;
+    g.live = Arc::new(Live::new(Duration::from_secs(60)));
+    g.state.live = g.live.clone();
+    g.app = api::router(g.state.clone());
+    g.live.update_ingest(|s| {
+        s.source = "tcp".into();
+        s.ready = true;
+        s.last_block_wall_ns = Some(now_ns() - 31 * S);
+    });
+    let r = get(&g.app, "/api/v1/ready").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
 }

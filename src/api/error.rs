@@ -195,14 +195,19 @@ impl From<BytesRejection> for ApiError {
     }
 }
 
-/// For the daemon's replies to [`Command`](super::Command)s that the monitor refuses.
-impl From<crate::monitor::MonitorError> for ApiError {
-    fn from(e: crate::monitor::MonitorError) -> Self {
+/// The daemon's refusals of a [`Command`](super::Command), mapped to HTTP here and nowhere else.
+impl From<crate::daemon::status::CommandError> for ApiError {
+    fn from(e: crate::daemon::status::CommandError) -> Self {
+        use crate::daemon::status::CommandError as C;
         use crate::monitor::MonitorError as M;
         match e {
-            M::UnknownAlarm(_) => ApiError::NotFound(e.to_string()),
-            M::NotFiring { .. } => ApiError::Conflict(e.to_string()),
-            M::InvalidConfig(_) | M::StateMismatch(_) => ApiError::Internal(e.to_string()),
+            C::Store(s) => ApiError::Store(s),
+            C::Monitor(m @ M::UnknownAlarm(_)) => ApiError::NotFound(m.to_string()),
+            C::Monitor(m @ M::NotFiring { .. }) => ApiError::Conflict(m.to_string()),
+            C::Monitor(m @ (M::InvalidConfig(_) | M::StateMismatch(_))) => {
+                ApiError::Internal(m.to_string())
+            }
+            C::Unprocessable(m) => ApiError::Unprocessable(m),
         }
     }
 }

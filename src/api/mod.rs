@@ -13,7 +13,6 @@
 pub mod dashboard;
 pub mod error;
 pub mod extract;
-pub mod metrics;
 pub mod openapi;
 pub mod routes;
 pub mod server;
@@ -30,8 +29,7 @@ use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
 pub use error::ApiError;
-pub use metrics::Metrics;
-pub use state::{ApiConfig, AppState, Command, IngestStatus, Live};
+pub use state::{ApiConfig, AppState, Command, CommandError, IngestStatus, Live, Metrics};
 
 use routes::{alarms, calibration, charts, indicators, system, vehicles};
 

@@ -366,7 +366,8 @@ fn components() -> Value {
             "last_vehicle_ns": or_null("integer"), "blocks": {"type": "integer", "minimum": 0},
             "vehicles": {"type": "integer", "minimum": 0}, "rejected": {"type": "integer", "minimum": 0},
             "dropped": {"type": "integer", "minimum": 0}, "ready": {"type": "boolean"},
-            "message": or_null("string"),
+            "message": or_null("string"), "seconds_since_last_block": or_null("number"),
+            "stale_after_s": {"type": "number", "exclusiveMinimum": 0},
         })),
         "Status": obj(json!({
             "site": {"type": "string"}, "now_ns": int, "ingest": r("IngestStatus"),

@@ -6,20 +6,19 @@
 //! indicator snapshot, ingest status). Anything that changes the monitor or the weighing engine —
 //! acknowledging an alarm, activating a calibration — is sent to the daemon as a [`Command`]
 //! with a one-shot reply channel, because the daemon owns those objects and must apply the change
-//! to them and to the store together.
+//! to them and to the store together. [`Live`], [`Metrics`] and [`Command`] are the daemon's
+//! (`src/daemon/status.rs`); the API reads them and maps the daemon's [`CommandError`] to HTTP.
 
-use std::sync::{Arc, RwLock};
+use std::sync::Arc;
 use std::time::Duration;
 
-use serde::Serialize;
 use tokio::sync::{mpsc, oneshot};
 
 use super::error::ApiError;
-use super::metrics::Metrics;
 use crate::alert::DispatcherHandle;
 use crate::config::Site;
-use crate::monitor::IndicatorSnapshot;
-use crate::store::{AlarmRow, Store};
+pub use crate::daemon::status::{Command, CommandError, IngestStatus, Live, Metrics};
+use crate::store::Store;
 
 /// What the handlers share; cheap to clone (every field is a handle).
 #[derive(Clone)]
@@ -92,97 +91,13 @@ impl ApiConfig {
     }
 }
 
-/// The in-memory picture of a running daemon.
-#[derive(Debug, Default)]
-pub struct Live {
-    /// The monitor's newest indicator snapshot (`None` until the first one).
-    pub snapshot: RwLock<Option<IndicatorSnapshot>>,
-    pub ingest: RwLock<IngestStatus>,
-}
-
-impl Live {
-    /// A copy of the ingest status (a poisoned lock still yields the last value written).
-    pub fn ingest(&self) -> IngestStatus {
-        match self.ingest.read() {
-            Ok(g) => g.clone(),
-            Err(p) => p.into_inner().clone(),
-        }
-    }
-
-    /// A copy of the current snapshot.
-    pub fn snapshot(&self) -> Option<IndicatorSnapshot> {
-        match self.snapshot.read() {
-            Ok(g) => g.clone(),
-            Err(p) => p.into_inner().clone(),
-        }
-    }
-
-    /// Replaces the snapshot (for the daemon).
-    pub fn set_snapshot(&self, s: Option<IndicatorSnapshot>) {
-        match self.snapshot.write() {
-            Ok(mut g) => *g = s,
-            Err(p) => *p.into_inner() = s,
-        }
-    }
-
-    /// Edits the ingest status in place (for the daemon).
-    pub fn update_ingest(&self, f: impl FnOnce(&mut IngestStatus)) {
-        match self.ingest.write() {
-            Ok(mut g) => f(&mut g),
-            Err(p) => f(&mut p.into_inner()),
-        }
-    }
-}
-
-/// What the source and pipeline are doing, as `/status` shows it.
-#[derive(Debug, Serialize, Clone, Default, PartialEq)]
-pub struct IngestStatus {
-    /// `"simulator"`, `"replay"` or `"tcp"`.
-    pub source: String,
-    /// `Some(x)` when the source runs x times faster than real time (simulator/replay),
-    /// `None` in real time.
-    pub speed_factor: Option<f64>,
-    /// Wall-clock start of ingest, ns since epoch.
-    pub started_ns: i64,
-    /// Data time of the last block, ns since epoch.
-    pub last_block_ns: Option<i64>,
-    /// Wall-clock time the last block arrived, ns since epoch.
-    pub last_block_wall_ns: Option<i64>,
-    /// Data time of the last weighed vehicle, ns since epoch.
-    pub last_vehicle_ns: Option<i64>,
-    pub blocks: u64,
-    pub vehicles: u64,
-    pub rejected: u64,
-    pub dropped: u64,
-    /// Readiness: the store is open and the source is delivering.
-    pub ready: bool,
-    /// Human-readable remark, e.g. `"simulator running 60x accelerated"`.
-    pub message: Option<String>,
-}
-
-/// A change only the daemon can make; it replies on `reply`.
-#[derive(Debug)]
-pub enum Command {
-    /// Acknowledge alarm `alarm_id` (store row id) on behalf of `by`.
-    Acknowledge {
-        alarm_id: i64,
-        by: String,
-        reply: oneshot::Sender<Result<AlarmRow, ApiError>>,
-    },
-    /// Make stored calibration `id` the active one and load it into the engine.
-    ActivateCalibration {
-        id: i64,
-        reply: oneshot::Sender<Result<(), ApiError>>,
-    },
-}
-
 impl AppState {
     /// Sends a command built around a fresh reply channel and waits for the answer, at most
     /// [`ApiConfig::command_timeout`]. A daemon that is gone or silent gives 503.
     pub(crate) async fn ask<T>(
         &self,
         what: &str,
-        make: impl FnOnce(oneshot::Sender<Result<T, ApiError>>) -> Command,
+        make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
     ) -> Result<T, ApiError> {
         let (tx, rx) = oneshot::channel();
         let wait = self.config.command_timeout();
@@ -201,7 +116,7 @@ impl AppState {
                 ApiError::Unavailable(format!("the daemon is not accepting commands ({what})"))
             })?;
         match tokio::time::timeout_at(deadline, rx).await {
-            Ok(Ok(result)) => result,
+            Ok(Ok(result)) => result.map_err(ApiError::from),
             Ok(Err(_)) => Err(ApiError::Unavailable(format!(
                 "the daemon dropped the request ({what})"
             ))),

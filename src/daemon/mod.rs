@@ -9,6 +9,7 @@ pub mod pipeline;
 pub mod replay;
 pub mod run;
 pub mod source;
+pub mod status;
 
 use crate::config::Site;
 use crate::wim::Calibration;

@@ -29,9 +29,7 @@ use anyhow::Context;
 use tokio::sync::{mpsc, watch};
 
 use crate::alert::{Alerter, Dispatcher};
-use crate::api::error::ApiError;
-use crate::api::metrics::Metrics;
-use crate::api::state::{ApiConfig, AppState, Command, IngestStatus, Live};
+use crate::api::{ApiConfig, AppState};
 use crate::config::Site;
 use crate::config::daemon::SourceKind;
 use crate::ingest::mcap::RotatingRecorder;
@@ -42,6 +40,7 @@ use crate::wim::Calibration;
 
 use super::pipeline::{Batch, BatchPolicy, WimStage};
 use super::source::{self, SimulatorResume, SourceMsg};
+use super::status::{Command, CommandError, IngestStatus, Live, Metrics};
 
 /// What the writer receives from the weighing thread.
 enum WriterMsg {
@@ -113,7 +112,7 @@ pub async fn run(
     // Influence lines: the store's active calibration, or a simulated calibration run.
     let calibration = active_or_simulated_calibration(&site, &store).await?;
 
-    let live = Arc::new(Live::default());
+    let live = Arc::new(Live::new(Duration::from_secs_f64(cfg.stale_after_s)));
     let speed_factor = match cfg.source {
         SourceKind::Tcp => None,
         _ if cfg.speed == 1.0 => None,
@@ -547,7 +546,7 @@ async fn write_batch(
     }
     let now = crate::store::now_ns();
     if let Some(t) = batch.last_block_ns {
-        metrics.set_ingest_lag_seconds(((now - t) as f64 / 1e9).max(0.0));
+        metrics.set_ingest_lag_seconds(live.ingest_lag_seconds(now, t));
     }
     live.update_ingest(|s| {
         s.blocks += batch.blocks;
@@ -602,7 +601,7 @@ async fn handle_command(
                     }
                     Err(e) => tracing::warn!(error = %e, alarm = alarm_id, "the monitor does not know this alarm as firing; acknowledged in the store only"),
                 }
-                Ok::<_, ApiError>(row)
+                Ok::<_, CommandError>(row)
             }
             .await;
             let _ = reply.send(r);
@@ -617,16 +616,20 @@ async fn handle_command(
                         id,
                     })?;
                 let cal: Calibration = serde_json::from_value(c.data.clone()).map_err(|e| {
-                    ApiError::Unprocessable(format!("stored calibration {id} is unreadable: {e}"))
+                    CommandError::Unprocessable(format!(
+                        "stored calibration {id} is unreadable: {e}"
+                    ))
                 })?;
                 cal.check_site(site).map_err(|e| {
-                    ApiError::Unprocessable(format!("calibration {id} does not fit the site: {e}"))
+                    CommandError::Unprocessable(format!(
+                        "calibration {id} does not fit the site: {e}"
+                    ))
                 })?;
                 store.activate_calibration(id).await?;
                 if let Ok(mut g) = new_calibration.lock() {
                     *g = Some(Some(cal));
                 }
-                Ok::<_, ApiError>(())
+                Ok::<_, CommandError>(())
             }
             .await;
             let _ = reply.send(r);

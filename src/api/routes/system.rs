@@ -33,7 +33,8 @@ pub struct Ready {
     pub message: Option<String>,
 }
 
-/// `GET /api/v1/ready`: 200 when ingest is ready, else 503 with the reason.
+/// `GET /api/v1/ready`: 200 when ingest is ready (the source delivering, its last block at most
+/// `stale_after_s` ago), else 503 with the reason.
 pub async fn ready(State(st): State<AppState>) -> Response {
     let s = st.live.ingest();
     if s.ready {
@@ -108,12 +109,9 @@ pub async fn metrics(State(st): State<AppState>) -> Response {
         tracing::warn!(error = %e, "metrics: cannot read outbox stats");
         Vec::new()
     });
-    let body = st.metrics.render(
-        st.live.ingest().ready,
-        open,
-        st.dispatcher.as_ref(),
-        &outbox,
-    );
+    let body = st
+        .metrics
+        .render(&st.live.ingest(), open, st.dispatcher.as_ref(), &outbox);
     (
         [(
             header::CONTENT_TYPE,
