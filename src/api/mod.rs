@@ -13,9 +13,9 @@
 pub mod dashboard;
 pub mod error;
 pub mod extract;
-pub mod metrics;
 pub mod openapi;
 pub mod routes;
+pub mod server;
 pub mod state;
 
 use std::future::Future;
@@ -29,8 +29,7 @@ use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
 pub use error::ApiError;
-pub use metrics::Metrics;
-pub use state::{ApiConfig, AppState, Command, IngestStatus, Live};
+pub use state::{ApiConfig, AppState, Command, CommandError, IngestStatus, Live, Metrics};
 
 use routes::{alarms, calibration, charts, indicators, system, vehicles};
 
@@ -100,8 +99,9 @@ async fn fallback(uri: axum::http::Uri) -> ApiError {
     ))
 }
 
-/// Serves [`router`] on `listener` until `shutdown` completes, then finishes the requests in
-/// flight.
+/// Serves [`router`] on `listener` until `shutdown` completes, then lets the requests in flight
+/// finish for at most [`ApiConfig::shutdown_timeout`]; with the header and idle timeouts and the
+/// connection cap of `state.config` (`server.rs`).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: AppState,
@@ -110,7 +110,6 @@ pub async fn serve(
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, "HTTP API listening");
     }
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown)
-        .await
+    let config = ApiConfig::clone(&state.config);
+    server::serve_with_limits(listener, router(state), &config, shutdown).await
 }

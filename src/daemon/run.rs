@@ -29,9 +29,7 @@ use anyhow::Context;
 use tokio::sync::{mpsc, watch};
 
 use crate::alert::{Alerter, Dispatcher};
-use crate::api::error::ApiError;
-use crate::api::metrics::Metrics;
-use crate::api::state::{ApiConfig, AppState, Command, IngestStatus, Live};
+use crate::api::{ApiConfig, AppState};
 use crate::config::Site;
 use crate::config::daemon::{Source, SourceKind};
 use crate::ingest::mcap::RotatingRecorder;
@@ -43,6 +41,7 @@ use crate::wim::Calibration;
 use super::pipeline::{Batch, BatchPolicy, ResumePoint, WimStage};
 use super::source::{self, SimulatorResume, SourceMsg, WeighMsg};
 use super::writer::{SavedState, Writer};
+use super::status::{Command, CommandError, IngestStatus, Live, Metrics};
 
 /// What the writer receives from the weighing thread.
 enum WriterMsg {
@@ -120,7 +119,7 @@ pub async fn run(
     // Influence lines: the store's active calibration, or a simulated calibration run.
     let calibration = active_or_simulated_calibration(&site, &store).await?;
 
-    let live = Arc::new(Live::default());
+    let live = Arc::new(Live::new(Duration::from_secs_f64(cfg.stale_after_s)));
     let kind = cfg.source.kind();
     let speed_factor = match cfg.source {
         Source::Tcp { .. } => None,
@@ -166,7 +165,7 @@ pub async fn run(
         config: Arc::new(ApiConfig {
             token,
             external_url: site.alert.external_url.clone(),
-            ..ApiConfig::default()
+            ..ApiConfig::from_daemon(&cfg)
         }),
         metrics: metrics.clone(),
         commands: cmd_tx,
@@ -492,7 +491,7 @@ async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender
                     }
                     Err(e) => tracing::warn!(error = %e, alarm = alarm_id, "the monitor does not know this alarm as firing; acknowledged in the store only"),
                 }
-                Ok::<_, ApiError>(row)
+                Ok::<_, CommandError>(row)
             }
             .await;
             let _ = reply.send(r);
@@ -508,10 +507,14 @@ async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender
                         id,
                     })?;
                 let cal: Calibration = serde_json::from_value(c.data.clone()).map_err(|e| {
-                    ApiError::Unprocessable(format!("stored calibration {id} is unreadable: {e}"))
+                    CommandError::Unprocessable(format!(
+                        "stored calibration {id} is unreadable: {e}"
+                    ))
                 })?;
                 cal.check_site(&site).map_err(|e| {
-                    ApiError::Unprocessable(format!("calibration {id} does not fit the site: {e}"))
+                    CommandError::Unprocessable(format!(
+                        "calibration {id} does not fit the site: {e}"
+                    ))
                 })?;
                 store.activate_calibration(id).await?;
                 // In stream order on the weighing thread's channel; sent from a blocking task so
@@ -520,7 +523,7 @@ async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender
                 tokio::task::spawn_blocking(move || {
                     let _ = tx.send(WeighMsg::Calibration(Box::new(Some(cal))));
                 });
-                Ok::<_, ApiError>(())
+                Ok::<_, CommandError>(())
             }
             .await;
             let _ = reply.send(r);

@@ -15,8 +15,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::alert::Alerter;
-use crate::api::metrics::Metrics;
-use crate::api::state::Live;
+use super::status::{Live, Metrics};
 use crate::config::Site;
 use crate::monitor::alarms::{AlarmEvent, AlarmState as MonitorAlarmState};
 use crate::monitor::{Monitor, MonitorState};
@@ -228,7 +227,7 @@ impl Writer {
         }
         let now = crate::store::now_ns();
         if let Some(t) = batch.last_block_ns {
-            metrics.set_ingest_lag_seconds(((now - t) as f64 / 1e9).max(0.0));
+            metrics.set_ingest_lag_seconds(self.live.ingest_lag_seconds(now, t));
         }
         let dropped = self.lost.load(Ordering::Relaxed);
         self.live.update_ingest(|s| {
