@@ -18,7 +18,9 @@ use bridgewatch::alert::{AlertConfig, Dispatcher, Receiver};
 use bridgewatch::api::{self, ApiConfig, ApiError, AppState, Command, IngestStatus, Live, Metrics};
 use bridgewatch::config::Site;
 use bridgewatch::config::monitor::Statistic;
-use bridgewatch::model::{EventSignals, RejectedEvent, VehicleRecord, WarningFlags, WeighResult};
+use bridgewatch::model::{
+    EventSignals, RejectReason, RejectedEvent, VehicleRecord, WarningFlags, WeighResult,
+};
 use bridgewatch::monitor::{
     BinIndicators, Counters, IndicatorSnapshot, Phase, StatisticSnapshot as StatSnap, Summary,
 };
@@ -513,14 +515,14 @@ async fn one_vehicle_counts_and_rejects() {
                 start_ns: DEC1_NS,
                 end_ns: DEC1_NS + S,
                 lane: Some(1),
-                reason: "no_axles".into(),
+                reason: RejectReason::NoAxles,
                 detail: "no FAD peaks".into(),
             },
             RejectedEvent {
                 start_ns: DEC1_NS + 5 * S,
                 end_ns: DEC1_NS + 6 * S,
                 lane: None,
-                reason: "too_short".into(),
+                reason: RejectReason::TooShort,
                 detail: "0.1 s".into(),
             },
         ])

@@ -2,8 +2,8 @@
 //! rejects, truths, checkpoint, calibrations, snapshots.
 
 use bridgewatch::model::{
-    EventSignals, RejectedEvent, VehicleKind, VehicleRecord, VehicleTruth, WarningFlags,
-    WeighResult,
+    EventSignals, RejectReason, RejectedEvent, VehicleKind, VehicleRecord, VehicleTruth,
+    WarningFlags, WeighResult,
 };
 use bridgewatch::store::{
     CalibrationMeta, Checkpoint, Cursor, IngestBatch, Store, StoreError, VehicleQuery,
@@ -252,21 +252,21 @@ async fn batch_with_checkpoint_rejects_and_truth_is_atomic_and_idempotent() {
             start_ns: 10,
             end_ns: 20,
             lane: None,
-            reason: "too_short".into(),
+            reason: RejectReason::TooShort,
             detail: "0.1 s".into(),
         },
         RejectedEvent {
             start_ns: 10,
             end_ns: 20,
             lane: Some(1),
-            reason: "no_axles".into(),
+            reason: RejectReason::NoAxles,
             detail: String::new(),
         },
         RejectedEvent {
             start_ns: 30,
             end_ns: 40,
             lane: Some(2),
-            reason: "no_axles".into(),
+            reason: RejectReason::NoAxles,
             detail: String::new(),
         },
     ];

@@ -543,7 +543,7 @@ async fn write_batch(
         metrics.inc_vehicle(r.lane);
     }
     for r in &batch.rejected {
-        metrics.inc_rejected(&r.reason);
+        metrics.inc_rejected(r.reason.as_str());
     }
     let now = crate::store::now_ns();
     if let Some(t) = batch.last_block_ns {

@@ -54,6 +54,8 @@ pub enum StoreError {
     Json(#[from] serde_json::Error),
     #[error("stored event signals are corrupt: {0}")]
     CorruptSignals(String),
+    #[error("stored row is corrupt: {0}")]
+    Corrupt(String),
     #[error("invalid cursor {0:?} (expected \"<time_ns>:<lane>\")")]
     BadCursor(String),
     #[error("{what} {id} not found")]

@@ -9,7 +9,8 @@ use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection};
 use super::misc::{Checkpoint, write_checkpoint};
 use super::{MAX_BINDS, Store, StoreError, codec, floats_from_json, floats_to_json, nan_if_null};
 use crate::model::{
-    EventSignals, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags, WeighResult,
+    EventSignals, RejectedEvent, UnknownRejectReason, VehicleRecord, VehicleTruth, WarningFlags,
+    WeighResult,
 };
 
 /// How many rows of a batch were new and how many were already stored (same natural key).
@@ -265,7 +266,7 @@ pub(crate) async fn insert_rejected_in(
             b.push_bind(r.start_ns)
                 .push_bind(r.end_ns)
                 .push_bind(r.lane.map(i64::from))
-                .push_bind(r.reason.clone())
+                .push_bind(r.reason.as_str())
                 .push_bind(r.detail.clone());
         });
         qb.push(" ON CONFLICT DO NOTHING");
@@ -507,16 +508,19 @@ impl Store {
         .bind(i64::from(limit.clamp(1, 10_000)))
         .fetch_all(&self.pool)
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(|(start_ns, end_ns, lane, reason, detail)| RejectedEvent {
-                start_ns,
-                end_ns,
-                lane: lane.and_then(|l| u8::try_from(l).ok()),
-                reason,
-                detail,
+        rows.into_iter()
+            .map(|(start_ns, end_ns, lane, reason, detail)| {
+                Ok(RejectedEvent {
+                    start_ns,
+                    end_ns,
+                    lane: lane.and_then(|l| u8::try_from(l).ok()),
+                    reason: reason
+                        .parse()
+                        .map_err(|e: UnknownRejectReason| StoreError::Corrupt(e.to_string()))?,
+                    detail,
+                })
             })
-            .collect())
+            .collect()
     }
 
     /// Number of rejected events per reason (for `/metrics`).

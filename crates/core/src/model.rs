@@ -334,10 +334,103 @@ pub struct RejectedEvent {
     pub start_ns: i64,
     pub end_ns: i64,
     pub lane: Option<u8>,
-    /// Machine-readable reason (`no_axles`, `too_short`, `dead_channel`, …).
-    pub reason: String,
+    /// Machine-readable reason; stored and served as its code (`no_axles`, `too_short`, …).
+    pub reason: RejectReason,
     /// Human-readable detail.
     pub detail: String,
+}
+
+/// Why the engine could not weigh an event. The code ([`RejectReason::as_str`], also the serde
+/// and `Display` form) is what the database stores in `rejected_events.reason`, the API serves
+/// and the metrics label: it must not change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RejectReason {
+    /// The block does not fit the site (sample rate, channel count, unequal channel lengths).
+    BadBlock,
+    /// A block channel is not the site's channel at that position.
+    UnknownChannel,
+    /// Blocks were lost while the event ran.
+    Gap,
+    /// The event lasted longer than the longest allowed.
+    TooLong,
+    /// The event, or the vehicle's passage inside it, is too short to weigh.
+    TooShort,
+    /// The event's samples left the ring before it closed.
+    LostSamples,
+    /// Every weighing channel, or a FAD channel, of the lane is dead or flat.
+    DeadChannel,
+    /// A FAD channel holds too many invalid samples.
+    InvalidSamples,
+    /// The axle detector found no (matched) axles.
+    NoAxles,
+    /// The FAD delay gives no speed, or one out of range.
+    BadSpeed,
+    /// The Moses solve failed.
+    WeighFailed,
+}
+
+impl RejectReason {
+    /// Every reason, in declaration order.
+    pub const ALL: [RejectReason; 11] = [
+        Self::BadBlock,
+        Self::UnknownChannel,
+        Self::Gap,
+        Self::TooLong,
+        Self::TooShort,
+        Self::LostSamples,
+        Self::DeadChannel,
+        Self::InvalidSamples,
+        Self::NoAxles,
+        Self::BadSpeed,
+        Self::WeighFailed,
+    ];
+
+    /// The stored code.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::BadBlock => "bad_block",
+            Self::UnknownChannel => "unknown_channel",
+            Self::Gap => "gap",
+            Self::TooLong => "too_long",
+            Self::TooShort => "too_short",
+            Self::LostSamples => "lost_samples",
+            Self::DeadChannel => "dead_channel",
+            Self::InvalidSamples => "invalid_samples",
+            Self::NoAxles => "no_axles",
+            Self::BadSpeed => "bad_speed",
+            Self::WeighFailed => "weigh_failed",
+        }
+    }
+}
+
+impl std::fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A reject code this build does not know (read back from a database, say).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownRejectReason(pub String);
+
+impl std::fmt::Display for UnknownRejectReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown reject reason {:?}", self.0)
+    }
+}
+
+impl std::error::Error for UnknownRejectReason {}
+
+impl std::str::FromStr for RejectReason {
+    type Err = UnknownRejectReason;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|r| r.as_str() == s)
+            .ok_or_else(|| UnknownRejectReason(s.to_string()))
+    }
 }
 
 /// Standard gravity, m/s².
@@ -375,6 +468,38 @@ pub fn rfc3339(ns: i64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reject_reason_codes_are_the_stored_strings() {
+        // The codes the database and the API have always held (the engine's former literals).
+        let codes = [
+            "bad_block",
+            "unknown_channel",
+            "gap",
+            "too_long",
+            "too_short",
+            "lost_samples",
+            "dead_channel",
+            "invalid_samples",
+            "no_axles",
+            "bad_speed",
+            "weigh_failed",
+        ];
+        for (r, code) in RejectReason::ALL.into_iter().zip(codes) {
+            assert_eq!(r.as_str(), code);
+            assert_eq!(r.to_string(), code);
+            assert_eq!(serde_json::to_string(&r).unwrap(), format!("\"{code}\""));
+            assert_eq!(
+                serde_json::from_str::<RejectReason>(&format!("\"{code}\"")).unwrap(),
+                r
+            );
+            assert_eq!(code.parse::<RejectReason>(), Ok(r));
+        }
+        assert_eq!(
+            "no_such".parse::<RejectReason>(),
+            Err(UnknownRejectReason("no_such".into()))
+        );
+    }
 
     #[test]
     fn class_codes_count_axles() {

@@ -1,4 +1,4 @@
-//! Influence-line calibration from trucks of known axle loads and spacings, and its file format.
+//! Influence-line calibration from trucks of known axle loads and spacings.
 //!
 //! Two methods, for strain and for derived acceleration:
 //!
@@ -13,7 +13,8 @@
 //!   position, then averaged.
 //!
 //! The acceleration line is calibrated on derived acceleration ÷ v² (see [`super::accel`]). The
-//! result is a versioned JSON document ([`Calibration`]) with its metadata.
+//! result is a versioned JSON document ([`Calibration`], defined with its file format in
+//! [`super::calibration`], which the engine reads without depending on this procedure).
 
 use super::WimError;
 use super::engine::{WimEngine, WimOutput, match_truth};
@@ -21,58 +22,10 @@ use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use crate::config::Site;
 use crate::model::{Block, EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
 use nalgebra::{DMatrix, DVector};
-use serde::{Deserialize, Serialize};
 
-/// Version of the calibration file format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
-
-/// How the lines were calibrated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CalibrationMethod {
-    Matrix,
-    PerTruckAligned,
-}
-
-/// One lane's calibrated lines.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LaneCalibration {
-    pub lane: u8,
-    /// The weighing channels whose sum the strain line describes.
-    pub weighing_channels: Vec<u16>,
-    /// Strain line of the weighing sum, strain per N.
-    pub strain: InfluenceLine,
-    /// Channel of the acceleration line, if calibrated.
-    pub acceleration_channel: Option<u16>,
-    /// Acceleration line per unit v² (strain·s⁻² per N per (m/s)²).
-    pub acceleration: Option<InfluenceLine>,
-    pub trucks: usize,
-    /// Range of the calibration trucks' deck temperatures, °C.
-    pub temperature_range_c: [f64; 2],
-    /// Range of their speeds, m/s.
-    pub speed_range_mps: [f64; 2],
-    /// Effective distance between the lane's FAD sensors for speed, m: the geometric distance
-    /// scaled by the median ratio of the trucks' known speeds to the measured ones (absent in
-    /// older files: the geometric distance is used).
-    #[serde(default)]
-    pub fad_distance_m: Option<f64>,
-    /// Acceleration lines per speed band (per unit v², like `acceleration`), in increasing
-    /// speed; the engine interpolates between the two bands around the measured speed (absent
-    /// in older files, and empty when too few trucks: `acceleration` is used).
-    #[serde(default)]
-    pub acceleration_bands: Vec<SpeedBandLine>,
-}
-
-/// An acceleration line calibrated on the trucks of one speed band.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpeedBandLine {
-    /// Mean measured speed of the band's trucks, m/s (where the line applies exactly).
-    pub speed_mps: f64,
-    /// Slowest and fastest of them, m/s.
-    pub speed_range_mps: [f64; 2],
-    pub trucks: usize,
-    pub line: InfluenceLine,
-}
+pub use super::calibration::{
+    Calibration, CalibrationMethod, FORMAT_VERSION, LaneCalibration, SpeedBandLine,
+};
 
 /// Overlapping speed bands of `per_band` consecutive trucks (by speed), each band starting
 /// `per_band / 2` trucks after the previous one, the last ending at the fastest truck: index
@@ -94,74 +47,6 @@ pub fn speed_bands(n: usize, per_band: usize) -> Vec<std::ops::Range<usize>> {
         a += stride;
     }
     out
-}
-
-/// A calibration file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Calibration {
-    pub format_version: u32,
-    pub site: String,
-    /// When it was made, as the caller states it (e.g. RFC 3339).
-    pub created: String,
-    pub method: CalibrationMethod,
-    pub lanes: Vec<LaneCalibration>,
-}
-
-impl Calibration {
-    pub fn lane(&self, id: u8) -> Option<&LaneCalibration> {
-        self.lanes.iter().find(|l| l.lane == id)
-    }
-
-    pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).expect("calibration serialises")
-    }
-
-    /// Parse a calibration file, refusing other format versions.
-    pub fn from_json(text: &str) -> Result<Self, WimError> {
-        let v: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| WimError::CalibrationFile(e.to_string()))?;
-        match v.get("format_version").and_then(|x| x.as_u64()) {
-            Some(x) if x == u64::from(FORMAT_VERSION) => {}
-            Some(x) => {
-                return Err(WimError::CalibrationFile(format!(
-                    "format version {x}, this build reads {FORMAT_VERSION}"
-                )));
-            }
-            None => return Err(WimError::CalibrationFile("no format_version".into())),
-        }
-        serde_json::from_value(v).map_err(|e| WimError::CalibrationFile(e.to_string()))
-    }
-
-    /// The calibration must name lanes and channels of `site` as the site has them.
-    pub fn check_site(&self, site: &Site) -> Result<(), WimError> {
-        for l in &self.lanes {
-            let lane = site.lane(l.lane).ok_or(WimError::UnknownLane(l.lane))?;
-            if lane.weighing_channels != l.weighing_channels {
-                return Err(WimError::CalibrationFile(format!(
-                    "lane {}: calibrated on channels {:?}, the site weighs with {:?}",
-                    l.lane, l.weighing_channels, lane.weighing_channels
-                )));
-            }
-            let bad = |il: &InfluenceLine| {
-                (il.dx_m.is_nan() || il.dx_m <= 0.0)
-                    || il.ordinates.len() < 2
-                    || il.ordinates.iter().any(|x| !x.is_finite())
-            };
-            if bad(&l.strain)
-                || l.acceleration.as_ref().is_some_and(bad)
-                || l.acceleration_bands.iter().any(|b| bad(&b.line))
-                || l.acceleration_bands
-                    .windows(2)
-                    .any(|w| !(w[0].speed_mps < w[1].speed_mps))
-            {
-                return Err(WimError::CalibrationFile(format!(
-                    "lane {}: malformed influence line",
-                    l.lane
-                )));
-            }
-        }
-        Ok(())
-    }
 }
 
 /// One calibration truck: the engine's record and signals and the truck's truth.

@@ -11,7 +11,7 @@
 //! Deterministic; bad data gives flags or rejections, never a panic.
 
 use super::axles::{self, AxleParams};
-use super::calibrate::Calibration;
+use super::calibration::Calibration;
 use super::fadfit::{self, FadFitParams};
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use super::offset::{NoiseTracker, ZeroTracker};
@@ -20,8 +20,8 @@ use super::weigh::{self, MosesParams};
 use super::{WimError, accel, speed};
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
 use crate::model::{
-    Block, EventSignals, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags,
-    WeighResult,
+    Block, EventSignals, NS_PER_S, RejectReason, RejectedEvent, VehicleRecord, VehicleTruth,
+    WarningFlags, WeighResult,
 };
 use crate::signal::modal::{DampedFitParams, fit_damped_sinusoid};
 use crate::signal::savgol::SavitzkyGolay;
@@ -250,15 +250,15 @@ impl WimEngine {
         lane: Option<u8>,
         start: u64,
         end: u64,
-        reason: &str,
+        reason: RejectReason,
         detail: String,
     ) -> WimOutput {
-        tracing::debug!(?lane, reason, %detail, "event rejected");
+        tracing::debug!(?lane, %reason, %detail, "event rejected");
         WimOutput::Rejected(RejectedEvent {
             start_ns: self.time_ns(start as f64),
             end_ns: self.time_ns(end as f64),
             lane,
-            reason: reason.into(),
+            reason,
             detail,
         })
     }
@@ -267,18 +267,18 @@ impl WimEngine {
     pub fn push_block(&mut self, block: &Block) -> Vec<WimOutput> {
         let mut out = Vec::new();
         let nch = self.site.channels.len();
-        let bad = |reason: &str, detail: String| {
+        let bad = |reason: RejectReason, detail: String| {
             WimOutput::Rejected(RejectedEvent {
                 start_ns: block.start_ns,
                 end_ns: block.start_ns + block.duration_ns(),
                 lane: None,
-                reason: reason.into(),
+                reason,
                 detail,
             })
         };
         if block.sample_rate_hz != self.site.sample_rate_hz {
             out.push(bad(
-                "bad_block",
+                RejectReason::BadBlock,
                 WimError::SampleRate {
                     expected: self.site.sample_rate_hz,
                     got: block.sample_rate_hz,
@@ -289,7 +289,7 @@ impl WimEngine {
         }
         if block.channels.len() != nch {
             out.push(bad(
-                "bad_block",
+                RejectReason::BadBlock,
                 WimError::ChannelCount {
                     expected: nch,
                     got: block.channels.len(),
@@ -305,7 +305,7 @@ impl WimEngine {
             .find(|(k, c)| c.channel != self.site.channels[*k].id)
         {
             out.push(bad(
-                "unknown_channel",
+                RejectReason::UnknownChannel,
                 format!(
                     "block channel {} at position {k} is not site channel {}",
                     c.channel, self.site.channels[k].id
@@ -319,7 +319,10 @@ impl WimEngine {
             .iter()
             .any(|c| c.samples.len() != n || c.valid.len() != n)
         {
-            out.push(bad("bad_block", "channels of unequal length".into()));
+            out.push(bad(
+                RejectReason::BadBlock,
+                "channels of unequal length".into(),
+            ));
             return out;
         }
         if n == 0 {
@@ -337,7 +340,7 @@ impl WimEngine {
                         Some(id),
                         s,
                         next,
-                        "gap",
+                        RejectReason::Gap,
                         format!("blocks lost: expected seq {exp}, got {}", block.seq),
                     ));
                 }
@@ -460,7 +463,7 @@ impl WimEngine {
                             Some(id),
                             start,
                             end,
-                            "too_long",
+                            RejectReason::TooLong,
                             format!("event longer than {} s", self.cfg.max_event_s),
                         ));
                     }
@@ -498,7 +501,7 @@ impl WimEngine {
                 Some(id),
                 start,
                 end,
-                "too_short",
+                RejectReason::TooShort,
                 "event shorter than 8 samples".into(),
             )];
         }
@@ -548,7 +551,10 @@ impl WimEngine {
         self.lanes[k].last_event = Some((start, end));
         let weighed = match samples {
             Some(samples) => self.weigh(k, start, end, other_busy, samples),
-            None => Err(("lost_samples", "event no longer in the ring".to_string())),
+            None => Err((
+                RejectReason::LostSamples,
+                "event no longer in the ring".to_string(),
+            )),
         };
         match weighed {
             Ok(v) => v,
@@ -619,15 +625,18 @@ impl WimEngine {
         end: u64,
         other_busy: bool,
         samples: LaneSamples,
-    ) -> Result<Vec<WimOutput>, (&'static str, String)> {
+    ) -> Result<Vec<WimOutput>, (RejectReason, String)> {
         let ls = &self.lanes[k];
         let fs = self.fs;
         let len = (end - start) as usize;
         let mut flags = WarningFlags::default();
-        let extract = |ci: usize| -> Result<(Vec<f64>, usize), (&'static str, String)> {
+        let extract = |ci: usize| -> Result<(Vec<f64>, usize), (RejectReason, String)> {
             self.ring
                 .extract_offset(ci, start, end, self.zero.baseline(ci))
-                .ok_or(("lost_samples", "event no longer in the ring".to_string()))
+                .ok_or((
+                    RejectReason::LostSamples,
+                    "event no longer in the ring".to_string(),
+                ))
         };
         let LaneSamples {
             weigh: weigh_samples,
@@ -650,7 +659,7 @@ impl WimEngine {
             .collect();
         if alive.is_empty() {
             return Err((
-                "dead_channel",
+                RejectReason::DeadChannel,
                 "every weighing channel of the lane is dead or flat".into(),
             ));
         }
@@ -664,14 +673,14 @@ impl WimEngine {
         invalid += b1 + b2;
         if b1 > len / 5 || b2 > len / 5 {
             return Err((
-                "invalid_samples",
+                RejectReason::InvalidSamples,
                 format!("FAD channels hold {b1}/{b2} invalid samples of {len}"),
             ));
         }
         let fad_range = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if fad_range(&fad1) < 1e-3 * fad_range(&sum) || fad_range(&fad2) < 1e-3 * fad_range(&sum) {
             return Err((
-                "dead_channel",
+                RejectReason::DeadChannel,
                 "a FAD channel of the lane is dead or flat".into(),
             ));
         }
@@ -682,16 +691,19 @@ impl WimEngine {
         let [g1, g2] = axles::filtered_pair(&fad1, &fad2, ls.fad_beta, &self.axle_p);
         let times = axles::detect(&f1, &f2, [&g1, &g2], self.trig.pre as usize, &self.axle_p);
         if times.t1.is_empty() {
-            return Err(("no_axles", "no axle found on the FAD sensors".into()));
+            return Err((
+                RejectReason::NoAxles,
+                "no axle found on the FAD sensors".into(),
+            ));
         }
         if times.uncertain {
             flags.set(WarningFlags::AXLES_UNCERTAIN);
         }
         let dist = ls.fad_distance_m;
         let d_axle = speed::axle_delay(&times.t1, &times.t2)
-            .ok_or(("no_axles", "unmatched axles".to_string()))?;
-        let v_axle =
-            speed::from_lag(d_axle, dist, fs).ok_or(("bad_speed", format!("delay {d_axle}")))?;
+            .ok_or((RejectReason::NoAxles, "unmatched axles".to_string()))?;
+        let v_axle = speed::from_lag(d_axle, dist, fs)
+            .ok_or((RejectReason::BadSpeed, format!("delay {d_axle}")))?;
         let v_xc =
             speed::xcorr_delay(&f1, &f2, times.lag).and_then(|l| speed::from_lag(l, dist, fs));
         // Per-axle positions: mean of both sensors' timings, referred to FAD1; then all axles
@@ -716,7 +728,10 @@ impl WimEngine {
             flags.set(WarningFlags::SPEED_MISMATCH);
         }
         if !(0.5..80.0).contains(&v) {
-            return Err(("bad_speed", format!("speed {v:.2} m/s out of range")));
+            return Err((
+                RejectReason::BadSpeed,
+                format!("speed {v:.2} m/s out of range"),
+            ));
         }
         if other_busy {
             flags.set(WarningFlags::MULTIPLE_PRESENCE);
@@ -739,12 +754,15 @@ impl WimEngine {
                 .rposition(|s| s - last <= l + 0.3)
                 .map_or(len, |i| i + 1);
             if i1 <= i0 + offsets.len() + 2 {
-                return Err(("too_short", "vehicle not fully inside the event".into()));
+                return Err((
+                    RejectReason::TooShort,
+                    "vehicle not fully inside the event".into(),
+                ));
             }
             let ls = &self.lanes[k];
             let phi = weigh::design_matrix(|s| ls.strain_il.at(s), &s_first[i0..i1], &offsets);
             let fit = weigh::solve(&phi, &sum[i0..i1], &groups, noise_var, &self.moses)
-                .map_err(|e| ("weigh_failed", e.to_string()))?;
+                .map_err(|e| (RejectReason::WeighFailed, e.to_string()))?;
             let w = &fit.result.axle_loads_n;
             let heaviest = w.iter().fold(0.0f64, |m, x| m.max(*x));
             let ghost = w

@@ -180,7 +180,7 @@ pub fn evaluate(
     let pairs = match_truth(records, &truths, opts.match_tolerance_ns);
     let mut rejects_by_reason = BTreeMap::new();
     for r in rejected {
-        *rejects_by_reason.entry(r.reason.clone()).or_insert(0) += 1;
+        *rejects_by_reason.entry(r.reason.to_string()).or_insert(0) += 1;
     }
     let (mut axles_ok, mut speed_ok, mut spacing_ok, mut class_ok) = (0, 0, 0, 0);
     let mut gvw = Vec::new();
@@ -373,7 +373,7 @@ impl fmt::Display for EvaluationReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{VehicleKind, WarningFlags, WeighResult};
+    use crate::model::{RejectReason, VehicleKind, WarningFlags, WeighResult};
 
     fn truth(id: u64, t_ns: i64, loads: Vec<f64>, spacings: Vec<f64>, class: &str) -> VehicleTruth {
         VehicleTruth {
@@ -441,7 +441,7 @@ mod tests {
             start_ns: 0,
             end_ns: 1,
             lane: Some(2),
-            reason: "no_axles".into(),
+            reason: RejectReason::NoAxles,
             detail: String::new(),
         }];
         let r = evaluate(&recs, &truths, &rej, &EvaluateOptions::default());

@@ -4,7 +4,8 @@
 //! → [`split`] (events by trigger levels with hysteresis) → [`speed`] (FAD cross-correlation) →
 //! [`axles`] (FAD axle detection, spacings, groups, class) → [`weigh`] (Moses least squares on the
 //! strain influence line) and [`accel`] (seed-000's acceleration-based B-WIM on derived
-//! acceleration). [`calibrate`] builds influence lines from trucks of known weight, [`cost323`]
+//! acceleration). [`calibrate`] builds influence lines from trucks of known weight (the file
+//! format, [`calibration`], is apart so the engine does not depend on the procedure), [`cost323`]
 //! scores the result against ground truth, [`evaluate`] matches records to truths and reports
 //! detection statistics and COST 323 classes, and [`engine`] wires the stages into a streaming
 //! processor. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
@@ -12,6 +13,7 @@
 pub mod accel;
 pub mod axles;
 pub mod calibrate;
+pub mod calibration;
 pub mod cost323;
 pub mod engine;
 pub mod evaluate;
@@ -28,7 +30,7 @@ pub mod weigh;
 #[cfg(test)]
 mod tests;
 
-pub use calibrate::Calibration;
+pub use calibration::Calibration;
 pub use engine::{WimEngine, WimOutput};
 pub use il::InfluenceLine;
 

@@ -5,7 +5,7 @@ use super::engine::{WimEngine, WimOutput, match_truth};
 use super::testkit::{self, SynthParams};
 use super::{Calibration, calibrate};
 use crate::config::Site;
-use crate::model::{NS_PER_S, VehicleRecord, VehicleTruth, WarningFlags};
+use crate::model::{NS_PER_S, RejectReason, VehicleRecord, VehicleTruth, WarningFlags};
 
 const T0: i64 = 1_400_000_000 * NS_PER_S;
 
@@ -210,14 +210,16 @@ fn bad_input_gets_flags_or_rejections_and_costs_no_other_vehicle() {
     assert_eq!(recs[1].axle_count(), 5);
     assert!(
         rej.iter()
-            .all(|r| r.lane == Some(2) && r.reason == "no_axles"),
+            .all(|r| r.lane == Some(2) && r.reason == RejectReason::NoAxles),
         "{rej:?}"
     );
     // Wrong channel count is rejected as a bad block.
     let mut e = WimEngine::new(&site, None).unwrap();
     let mut b = blocks[0].clone();
     b.channels.pop();
-    assert!(matches!(&e.push_block(&b)[..], [WimOutput::Rejected(r)] if r.reason == "bad_block"));
+    assert!(
+        matches!(&e.push_block(&b)[..], [WimOutput::Rejected(r)] if r.reason == RejectReason::BadBlock)
+    );
     // A quiet recording gives nothing at all.
     let quiet = testkit::render(&site, &p, &[], T0, 0, 5);
     let (recs, rej) = run(&site, None, &quiet);
@@ -236,7 +238,7 @@ fn a_gap_inside_an_event_rejects_it_with_reason_gap() {
     let mut blocks = testkit::render(&site, &p, &truths, T0, 0, 8);
     blocks.remove(2);
     let (recs, rej) = run(&site, None, &blocks);
-    assert!(rej.iter().any(|r| r.reason == "gap"), "{rej:?}");
+    assert!(rej.iter().any(|r| r.reason == RejectReason::Gap), "{rej:?}");
     assert_eq!(recs.len(), 1);
     assert_eq!(recs[0].axle_count(), 5);
 }
