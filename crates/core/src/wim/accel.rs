@@ -18,8 +18,11 @@
 //! calibration speeds (the file records their range).
 
 use super::il::InfluenceLine;
+use super::weigh::{AxleLayout, MosesParams, solve};
+use crate::model::WeighResult;
 use crate::signal::savgol::{SavGolParams, SavitzkyGolay};
 use nalgebra::DMatrix;
+use std::ops::Range;
 
 /// The quadratic Savitzky–Golay second-derivative filter over `window` samples at `fs` Hz
 /// (`signal::savgol`); `None` for a window it cannot build (even, or shorter than 3).
@@ -147,6 +150,102 @@ pub fn banded_design(
             v2 * ((1.0 - w) * lo.at(s) + w * hi.at(s))
         },
     ))
+}
+
+/// The acceleration lines of a lane, in the order they are preferred.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelLines<'a> {
+    /// Calibrated speed-band lines (band speed, line per unit v²), increasing speed.
+    pub bands: &'a [(f64, InfluenceLine)],
+    /// The calibrated line per unit v².
+    pub calibrated: Option<&'a InfluenceLine>,
+    /// The acceleration source's theoretical strain line (uncalibrated, a strain source only).
+    pub theoretical: Option<&'a InfluenceLine>,
+}
+
+impl AccelLines<'_> {
+    /// The design rows of the Moses `window` of an event for offsets `offsets_m` at `speed_mps`
+    /// (`first_axle_s` over the whole event): the banded lines if any, else the calibrated line,
+    /// else SG″ of the theoretical strain line; `None` without a line.
+    pub fn design(
+        &self,
+        first_axle_s: &[f64],
+        window: Range<usize>,
+        offsets_m: &[f64],
+        speed_mps: f64,
+        sg: &SavitzkyGolay,
+    ) -> Option<DMatrix<f64>> {
+        let bands: Vec<(f64, &InfluenceLine)> = self.bands.iter().map(|(v, l)| (*v, l)).collect();
+        let s_win = &first_axle_s[window.clone()];
+        match (self.calibrated, self.theoretical) {
+            _ if !bands.is_empty() => banded_design(&bands, s_win, offsets_m, speed_mps),
+            (Some(il), _) => Some(calibrated_design(il, s_win, offsets_m, speed_mps)),
+            (None, Some(sil)) => Some(theoretical_design_rows(
+                sil,
+                first_axle_s,
+                offsets_m,
+                sg,
+                window,
+            )),
+            _ => None,
+        }
+    }
+}
+
+/// What acceleration B-WIM reads besides the event.
+#[derive(Debug, Clone, Copy)]
+pub struct AccelSetup<'a> {
+    /// The second-derivative filter.
+    pub sg: &'a SavitzkyGolay,
+    /// The source is a strain channel whose acceleration is derived (else measured).
+    pub derive: bool,
+    pub lines: AccelLines<'a>,
+    /// Pre-trigger margin, samples (the idle noise of the derived signal is read there).
+    pub pre_margin: usize,
+    /// The filter's window, samples (its start-up is left out of the noise).
+    pub sg_window: usize,
+    pub moses: MosesParams,
+}
+
+/// Acceleration B-WIM of one event.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AccelWeighing {
+    /// The (derived) acceleration over the event.
+    pub signal: Vec<f32>,
+    /// Its Moses fit over the event (zero outside the window; empty without a solve).
+    pub fit: Vec<f32>,
+    /// The Moses result, when the solve succeeded.
+    pub result: Option<WeighResult>,
+}
+
+/// Stage: Moses on the acceleration source's samples `x` of an event, with the strain stage's
+/// axle `layout` and speed `v`. A failed solve leaves no result (the strain weights stand).
+pub fn weigh_event(x: Vec<f64>, layout: &AxleLayout, v: f64, s: &AccelSetup) -> AccelWeighing {
+    let a = if s.derive { derive_with(s.sg, &x) } else { x };
+    let mut out = AccelWeighing::default();
+    let w = layout.window.clone();
+    let rows = s
+        .lines
+        .design(&layout.first_axle_s, w.clone(), &layout.offsets_m, v, s.sg);
+    if let Some(rows) = rows {
+        // Idle noise of the derived signal from the pre-trigger margin.
+        let m = s.pre_margin.min(a.len()).max(2);
+        let pre = &a[(s.sg_window / 2).min(m - 1)..m];
+        let nv = if pre.len() > 2 {
+            pre.iter().map(|x| x * x).sum::<f64>() / pre.len() as f64
+        } else {
+            f64::NAN
+        };
+        if let Ok(f) = solve(&rows, &a[w.clone()], &layout.groups, nv, &s.moses) {
+            out.fit = vec![0.0f32; layout.first_axle_s.len()];
+            for (i, y) in f.fit.iter().enumerate() {
+                out.fit[w.start + i] = *y as f32;
+            }
+            out.result = Some(f.result);
+        }
+    }
+    out.signal = a.iter().map(|x| *x as f32).collect();
+    out
 }
 
 #[cfg(test)]

@@ -11,6 +11,8 @@
 //! qualified maxima thinned to a minimum separation. Axles closer than `group_spacing_m` form a
 //! group; the class code has one digit per group (`113` = single, single, tridem).
 
+use super::Reject;
+use crate::model::RejectReason;
 use crate::signal::filter::{moving_average, moving_average_difference, top_hat};
 use crate::signal::peaks::{PeakParams, qualified_peaks as signal_peaks};
 use crate::signal::xcorr::{PeakInterpolation, XcorrParams, xcorr_peak};
@@ -331,9 +333,53 @@ pub fn class_code(groups: &[usize]) -> String {
     out
 }
 
+/// Stage: the axles of an event on its FAD pair — the raw samples `fad` and their band-pass
+/// `f` ([`filtered`]); the vibration-cancelled pair ([`filtered_pair`], `beta` the first mode's
+/// curvature ratio) is built here for the light-axle checks. `idle` is the pre-trigger margin,
+/// samples. Rejects an event without axles.
+pub fn detect_event(
+    fad: [&[f64]; 2],
+    f: [&[f64]; 2],
+    beta: f64,
+    idle: usize,
+    p: &AxleParams,
+) -> Result<AxleTimes, Reject> {
+    let [g1, g2] = filtered_pair(fad[0], fad[1], beta, p);
+    let times = detect(f[0], f[1], [&g1, &g2], idle, p);
+    if times.t1.is_empty() {
+        return Err(Reject::new(
+            RejectReason::NoAxles,
+            "no axle found on the FAD sensors",
+        ));
+    }
+    Ok(times)
+}
+
+/// Where the vehicles of an event start: axle indices `[0, …, n]`, a cut before every axle
+/// further than `max_spacing_m` behind the previous one (FAD1 times `t_axle` in samples at `fs`
+/// Hz, speed `v` m/s). Consecutive cuts bound one vehicle's axles.
+pub fn vehicle_cuts(t_axle: &[f64], v: f64, fs: f64, max_spacing_m: f64) -> Vec<usize> {
+    let mut cuts = vec![0];
+    for j in 1..t_axle.len() {
+        if (t_axle[j] - t_axle[j - 1]) * v / fs > max_spacing_m {
+            cuts.push(j);
+        }
+    }
+    cuts.push(t_axle.len());
+    cuts
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vehicles_are_cut_at_long_gaps() {
+        // 20 m/s at 512 Hz: 50 samples = 1.95 m (one vehicle), 350 samples = 13.67 m > 12 m.
+        let t = [0.0, 50.0, 400.0, 450.0];
+        assert_eq!(vehicle_cuts(&t, 20.0, 512.0, 12.0), vec![0, 2, 4]);
+        assert_eq!(vehicle_cuts(&t[..2], 20.0, 512.0, 12.0), vec![0, 2]);
+    }
 
     #[test]
     fn groups_and_class_codes_of_standard_trucks() {

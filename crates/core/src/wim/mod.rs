@@ -17,7 +17,10 @@ pub mod calibration;
 pub mod cost323;
 pub mod engine;
 pub mod evaluate;
+pub mod event;
 pub mod fadfit;
+pub mod flags;
+pub mod freevib;
 pub mod il;
 pub mod offset;
 pub mod speed;
@@ -32,7 +35,24 @@ mod tests;
 
 pub use calibration::Calibration;
 pub use engine::{WimEngine, WimOutput};
+pub use event::Event;
 pub use il::InfluenceLine;
+
+/// Why an event is not weighed: the stored reason and the detail for the operator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reject {
+    pub reason: crate::model::RejectReason,
+    pub detail: String,
+}
+
+impl Reject {
+    pub fn new(reason: crate::model::RejectReason, detail: impl Into<String>) -> Self {
+        Self {
+            reason,
+            detail: detail.into(),
+        }
+    }
+}
 
 /// Errors of the wim room.
 #[derive(Debug, thiserror::Error, PartialEq)]

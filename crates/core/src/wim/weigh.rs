@@ -9,9 +9,11 @@
 //! differences of consecutive axles of the same group, i.e. it regularises toward equal sharing
 //! within a group (axle-group totals stay free), λ = `tikhonov_relative`·σ_max(Φ).
 
-use super::WimError;
-use crate::model::WeighResult;
+use super::il::InfluenceLine;
+use super::{Reject, WimError, axles};
+use crate::model::{RejectReason, WeighResult};
 use nalgebra::{DMatrix, DVector};
+use std::ops::Range;
 
 /// Parameters of the Moses solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,6 +146,145 @@ pub fn solve(
     })
 }
 
+/// What places a vehicle's axles over an event besides their times and speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LayoutParams {
+    /// Sample rate, Hz.
+    pub fs: f64,
+    /// Lane coordinate of the lane's first FAD sensor, m.
+    pub fad1_s_m: f64,
+    /// Bridge length, m.
+    pub bridge_m: f64,
+    /// Axles closer than this form a group, m.
+    pub group_spacing_m: f64,
+}
+
+/// Where a vehicle's axles are during an event, at constant speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxleLayout {
+    /// Event sample (fractional) at which the first axle is at s = 0.
+    pub t0: f64,
+    /// Distance of each axle behind the first, m.
+    pub offsets_m: Vec<f64>,
+    /// Distances between consecutive axles, m.
+    pub spacings_m: Vec<f64>,
+    /// Axle-group index per axle ([`axles::groups`]).
+    pub groups: Vec<usize>,
+    /// Lane coordinate of the first axle at each sample of the event, m.
+    pub first_axle_s: Vec<f64>,
+    /// The Moses window: first axle 0.3 m before the bridge to the last 0.3 m past it.
+    pub window: Range<usize>,
+}
+
+impl AxleLayout {
+    /// The layout of axles passing FAD1 at `t_axle` (fractional samples of an event of `len`
+    /// samples) at `v` m/s; rejects a vehicle not fully inside the event.
+    pub fn new(t_axle: &[f64], v: f64, len: usize, p: &LayoutParams) -> Result<Self, Reject> {
+        let fs = p.fs;
+        let t0 = t_axle[0] - p.fad1_s_m * fs / v; // first axle at s = 0
+        let offsets_m: Vec<f64> = t_axle.iter().map(|t| (t - t_axle[0]) * v / fs).collect();
+        let spacings_m: Vec<f64> = offsets_m.windows(2).map(|w| w[1] - w[0]).collect();
+        let groups = axles::groups(&spacings_m, p.group_spacing_m);
+        let first_axle_s: Vec<f64> = (0..len).map(|i| (i as f64 - t0) * v / fs).collect();
+        let last = *offsets_m.last().unwrap();
+        let i0 = first_axle_s.iter().position(|s| *s >= -0.3).unwrap_or(0);
+        let i1 = first_axle_s
+            .iter()
+            .rposition(|s| s - last <= p.bridge_m + 0.3)
+            .map_or(len, |i| i + 1);
+        if i1 <= i0 + offsets_m.len() + 2 {
+            return Err(Reject::new(
+                RejectReason::TooShort,
+                "vehicle not fully inside the event",
+            ));
+        }
+        Ok(Self {
+            t0,
+            offsets_m,
+            spacings_m,
+            groups,
+            first_axle_s,
+            window: i0..i1,
+        })
+    }
+}
+
+/// What the strain weighing reads besides the event.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StrainSetup<'a> {
+    /// The lane's strain line (calibrated or theoretical).
+    pub line: &'a InfluenceLine,
+    pub layout: LayoutParams,
+    pub moses: MosesParams,
+    /// An axle lighter than this (or than 5 % of the heaviest) is a ghost, N.
+    pub min_axle_load_n: f64,
+}
+
+/// The strain weighing of one event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StrainWeighing {
+    /// The axles kept, laid out over the event.
+    pub layout: AxleLayout,
+    /// Their Moses solve; `fit` covers `layout.window`.
+    pub fit: MosesFit,
+    /// FAD1 time of each axle kept, fractional samples of the event.
+    pub t_axle: Vec<f64>,
+    /// How many ghost axles were dropped.
+    pub ghosts: usize,
+}
+
+/// The lightest axle of `loads` below `min_axle_load_n` and 5 % of the heaviest, if any.
+pub fn ghost_axle(loads: &[f64], min_axle_load_n: f64) -> Option<usize> {
+    let heaviest = loads.iter().fold(0.0f64, |m, x| m.max(*x));
+    loads
+        .iter()
+        .enumerate()
+        .filter(|(_, x)| **x < min_axle_load_n.max(0.05 * heaviest))
+        .min_by(|x, y| x.1.total_cmp(y.1))
+        .map(|(j, _)| j)
+}
+
+/// Stage: Moses on the weighing `sum` (idle noise variance `noise_var` per scan) for axles
+/// passing FAD1 at `t_axle` at `v` m/s. The deck's vibration can pass for a light axle on the
+/// FAD sensors and Moses gives such an axle almost no load: the lightest such ghost is dropped
+/// and the rest solved again, until none is left (or one axle). Rejects a vehicle not fully
+/// inside the event and a failed solve.
+pub fn strain(
+    t_axle: &[f64],
+    v: f64,
+    sum: &[f64],
+    noise_var: f64,
+    s: &StrainSetup,
+) -> Result<StrainWeighing, Reject> {
+    let mut t_axle = t_axle.to_vec();
+    let mut ghosts = 0;
+    loop {
+        let layout = AxleLayout::new(&t_axle, v, sum.len(), &s.layout)?;
+        let w = layout.window.clone();
+        let phi = design_matrix(
+            |x| s.line.at(x),
+            &layout.first_axle_s[w.clone()],
+            &layout.offsets_m,
+        );
+        let fit = solve(&phi, &sum[w], &layout.groups, noise_var, &s.moses)
+            .map_err(|e| Reject::new(RejectReason::WeighFailed, e.to_string()))?;
+        match ghost_axle(&fit.result.axle_loads_n, s.min_axle_load_n) {
+            Some(j) if t_axle.len() > 1 => {
+                t_axle.remove(j);
+                ghosts += 1;
+            }
+            _ => {
+                return Ok(StrainWeighing {
+                    layout,
+                    fit,
+                    t_axle,
+                    ghosts,
+                });
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,6 +299,65 @@ mod tests {
         (0..(len_s * fs) as usize)
             .map(|i| -0.5 + v * i as f64 / fs)
             .collect()
+    }
+
+    fn layout_params() -> LayoutParams {
+        LayoutParams {
+            fs: 512.0,
+            fad1_s_m: 1.5,
+            bridge_m: 6.0,
+            group_spacing_m: 0.5,
+        }
+    }
+
+    #[test]
+    fn axle_layout_by_hand() {
+        // Axles over FAD1 (s = 1.5 m) at samples 100 and 151.2, 20 m/s, 512 Hz: the first axle
+        // entered at 100 − 1.5·512/20 = 61.6; the second is 51.2·20/512 = 2 m behind; the
+        // window runs from s ≥ −0.3 m (sample 54: s = −7.6·20/512 = −0.296875) to the last
+        // sample with s − 2 ≤ 6.3 m (274: s = 8.296875), i.e. 54..275.
+        let l = AxleLayout::new(&[100.0, 151.2], 20.0, 400, &layout_params()).unwrap();
+        assert!((l.t0 - 61.6).abs() < 1e-12);
+        assert!((l.offsets_m[1] - 2.0).abs() < 1e-12);
+        assert!((l.spacings_m[0] - 2.0).abs() < 1e-12);
+        assert_eq!(l.groups, vec![0, 1]);
+        assert_eq!(l.window, 54..275);
+        // 57 samples: the window 54..57 cannot hold 2 axles + 2 scans.
+        let e = AxleLayout::new(&[100.0, 151.2], 20.0, 57, &layout_params()).unwrap_err();
+        assert_eq!(e.reason, RejectReason::TooShort);
+    }
+
+    #[test]
+    fn a_ghost_axle_is_dropped_and_the_rest_weighed_exactly() {
+        // 80 kN and 120 kN 2 m apart built into the response with the same line; the detector
+        // also reported an "axle" 1 m behind the first. Moses gives it ≈ 0 (below 5 % of the
+        // heaviest): dropped, and the re-solve returns the built-in loads.
+        let line = InfluenceLine::from_fn(-0.5, 0.01, 701, tri);
+        let p = layout_params();
+        let real = AxleLayout::new(&[100.0, 151.2], 20.0, 400, &p).unwrap();
+        let sum: Vec<f64> = real
+            .first_axle_s
+            .iter()
+            .map(|s| 80e3 * line.at(*s) + 120e3 * line.at(s - real.offsets_m[1]))
+            .collect();
+        let setup = StrainSetup {
+            line: &line,
+            layout: p,
+            moses: MosesParams {
+                condition_threshold: 1e9,
+                ..Default::default()
+            },
+            min_axle_load_n: 1e3,
+        };
+        let w = strain(&[100.0, 125.6, 151.2], 20.0, &sum, 1.0, &setup).unwrap();
+        assert_eq!(w.ghosts, 1);
+        assert_eq!(w.t_axle, vec![100.0, 151.2]);
+        assert_eq!(w.layout, real);
+        for (a, b) in w.fit.result.axle_loads_n.iter().zip([80e3, 120e3]) {
+            assert!((a - b).abs() / b < 1e-9, "{a} vs {b}");
+        }
+        assert_eq!(ghost_axle(&[50e3, 1e3, 60e3, 2e3], 5e3), Some(1));
+        assert_eq!(ghost_axle(&[50e3, 4e3], 1e3), None);
     }
 
     #[test]
