@@ -671,14 +671,17 @@ impl WimEngine {
         other_busy: bool,
     ) -> Result<Vec<WimOutput>, Reject> {
         let ls = &self.lanes[k];
+        // split's channel checks: the lane's weighing sum.
         let sum = event::weighing_sum(&ev.samples)?;
         let mut flags = sum.flags;
+        // axles on the FAD pair, then speed (all axles timed jointly on both sensors).
         let [(fad1, _), (fad2, _)] = &ev.samples.fad;
         let [f1, f2] = &ev.samples.filtered;
         let pre = self.trig.pre as usize;
         let peaks = axles::detect_event([fad1, fad2], [f1, f2], ls.fad_beta, pre, &self.axle_p)?;
         let z = axles::filtered_difference(fad1, fad2, ls.fad_beta, &self.axle_p);
         let speed = speed::measure(&peaks, [f1, f2], &z, &self.speed_params(k), &self.fadfit)?;
+        // weigh: strain Moses (ghost axles dropped), the free vibration, acceleration Moses.
         let noise_var = ls.noise.variance() * sum.scale * sum.scale;
         let strain = weigh::strain(&speed.t_axle, speed.v, &sum.sum, noise_var, &self.strain(k))?;
         let layout = &strain.layout;
@@ -692,25 +695,22 @@ impl WimEngine {
             }
             _ => AccelWeighing::default(),
         };
-        for (bit, on) in [
-            (
-                WarningFlags::AXLES_UNCERTAIN,
-                peaks.uncertain || strain.ghosts > 0,
-            ),
-            (WarningFlags::SPEED_MISMATCH, speed.mismatch),
-            (WarningFlags::MULTIPLE_PRESENCE, other_busy),
-        ] {
-            if on {
-                flags.set(bit);
-            }
+        // flags: what the stages saw, then the strain result judged.
+        if peaks.uncertain || strain.ghosts > 0 {
+            flags.set(WarningFlags::AXLES_UNCERTAIN);
+        }
+        if speed.mismatch {
+            flags.set(WarningFlags::SPEED_MISMATCH);
+        }
+        if other_busy {
+            flags.set(WarningFlags::MULTIPLE_PRESENCE);
         }
         let ctx = FitContext {
             calibrated: ls.calibrated,
             has_temperature: ev.temperature_c.is_some(),
             poor_fit_ratio: self.cfg.poor_fit_ratio,
         };
-        let judged = flags::strain_flags(&strain.fit.result, ctx, &mut self.lanes[k].fits);
-        flags.set(judged.0);
+        flags.set(flags::strain_flags(&strain.fit.result, ctx, &mut self.lanes[k].fits).0);
         let weighed = Weighed {
             sum,
             speed,
@@ -722,6 +722,7 @@ impl WimEngine {
         Ok(self.records(&ev, weighed))
     }
 
+    /// Lane `k`'s inputs of [`speed::measure`].
     fn speed_params(&self, k: usize) -> SpeedParams {
         SpeedParams {
             distance_m: self.lanes[k].fad_distance_m,
@@ -731,6 +732,7 @@ impl WimEngine {
         }
     }
 
+    /// Lane `k`'s inputs of [`weigh::strain`].
     fn strain(&self, k: usize) -> StrainSetup<'_> {
         StrainSetup {
             line: &self.lanes[k].strain_il,
@@ -745,6 +747,7 @@ impl WimEngine {
         }
     }
 
+    /// The inputs of [`freevib::first_frequency`].
     fn fv(&self) -> FreeVibrationParams {
         FreeVibrationParams {
             bridge_m: self.site.bridge.length_m(),
@@ -754,6 +757,7 @@ impl WimEngine {
         }
     }
 
+    /// Lane `k`'s inputs of [`accel::weigh_event`].
     fn accel<'a>(&'a self, k: usize, sg: &'a SavitzkyGolay, derive: bool) -> AccelSetup<'a> {
         let ls = &self.lanes[k];
         AccelSetup {

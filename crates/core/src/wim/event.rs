@@ -254,18 +254,32 @@ mod tests {
         assert_eq!(r.detail, "FAD channels hold 0/3 invalid samples of 10");
         // 2 invalid pass, flagged.
         let s = lane(vec![(up.clone(), 0)], [(up.clone(), 0), (up.clone(), 2)]);
-        assert!(weighing_sum(&s).unwrap().flags.has(WarningFlags::INVALID_SAMPLES));
+        assert!(
+            weighing_sum(&s)
+                .unwrap()
+                .flags
+                .has(WarningFlags::INVALID_SAMPLES)
+        );
         // A FAD peak below 1e-3 of the sum's: dead_channel.
         let s = lane(vec![(up.clone(), 0)], [(up, 0), (vec![1e-4; 10], 0)]);
-        assert_eq!(weighing_sum(&s).unwrap_err().reason, RejectReason::DeadChannel);
+        assert_eq!(
+            weighing_sum(&s).unwrap_err().reason,
+            RejectReason::DeadChannel
+        );
     }
 
     #[test]
     fn an_echo_is_weaker_and_less_local() {
-        let truck = ResponsePeaks { fad: 4.0, sum: 10.0 };
+        let truck = ResponsePeaks {
+            fad: 4.0,
+            sum: 10.0,
+        };
         // A third of the truck's sum, FAD peaks 0.2 per unit sum (the truck's: 0.4): 3.33 is not
         // below 0.3 × 10, so no echo at ratio 0.3; below 0.4 × 10, so an echo at 0.4.
-        let echo = ResponsePeaks { fad: 0.666, sum: 3.33 };
+        let echo = ResponsePeaks {
+            fad: 0.666,
+            sum: 3.33,
+        };
         assert!(!echo.is_echo_of(truck, 0.3));
         assert!(echo.is_echo_of(truck, 0.4));
         // A light car with its own sharp FAD peaks (0.8 per unit sum) is not an echo.

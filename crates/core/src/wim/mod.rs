@@ -1,14 +1,17 @@
 //! The B-WIM engine: from 512 Hz blocks to weighed vehicles.
 //!
 //! SiWIM's module chain, one module per stage: [`offset`] (zero level while the bridge is empty)
-//! → [`split`] (events by trigger levels with hysteresis) → [`speed`] (FAD cross-correlation) →
+//! → [`split`] (events by trigger levels with hysteresis, cut into an [`Event`] by [`event`],
+//! which also checks its channels) → [`speed`] (FAD delay, joint axle timing by [`fadfit`]) →
 //! [`axles`] (FAD axle detection, spacings, groups, class) → [`weigh`] (Moses least squares on the
-//! strain influence line) and [`accel`] (seed-000's acceleration-based B-WIM on derived
-//! acceleration). [`calibrate`] builds influence lines from trucks of known weight (the file
-//! format, [`calibration`], is apart so the engine does not depend on the procedure), [`cost323`]
-//! scores the result against ground truth, [`evaluate`] matches records to truths and reports
-//! detection statistics and COST 323 classes, and [`engine`] wires the stages into a streaming
-//! processor. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
+//! strain influence line, ghost axles dropped), [`freevib`] (the deck's first frequency after the
+//! vehicle) and [`accel`] (seed-000's acceleration-based B-WIM on derived acceleration) →
+//! [`flags`] (the flags that judge the result). Each stage is a function of plain values;
+//! [`engine`] holds the state between blocks and calls them in that order. [`calibrate`] builds
+//! influence lines from trucks of known weight (the file format, [`calibration`], is apart so the
+//! engine does not depend on the procedure), [`cost323`] scores the result against ground truth,
+//! and [`evaluate`] matches records to truths and reports detection statistics and COST 323
+//! classes. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
 
 pub mod accel;
 pub mod axles;
