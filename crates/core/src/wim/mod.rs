@@ -1,21 +1,29 @@
 //! The B-WIM engine: from 512 Hz blocks to weighed vehicles.
 //!
 //! SiWIM's module chain, one module per stage: [`offset`] (zero level while the bridge is empty)
-//! → [`split`] (events by trigger levels with hysteresis) → [`speed`] (FAD cross-correlation) →
+//! → [`split`] (events by trigger levels with hysteresis, cut into an [`Event`] by [`event`],
+//! which also checks its channels) → [`speed`] (FAD delay, joint axle timing by [`fadfit`]) →
 //! [`axles`] (FAD axle detection, spacings, groups, class) → [`weigh`] (Moses least squares on the
-//! strain influence line) and [`accel`] (seed-000's acceleration-based B-WIM on derived
-//! acceleration). [`calibrate`] builds influence lines from trucks of known weight, [`cost323`]
-//! scores the result against ground truth, [`evaluate`] matches records to truths and reports
-//! detection statistics and COST 323 classes, and [`engine`] wires the stages into a streaming
-//! processor. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
+//! strain influence line, ghost axles dropped), [`freevib`] (the deck's first frequency after the
+//! vehicle) and [`accel`] (seed-000's acceleration-based B-WIM on derived acceleration) →
+//! [`flags`] (the flags that judge the result). Each stage is a function of plain values;
+//! [`engine`] holds the state between blocks and calls them in that order. [`calibrate`] builds
+//! influence lines from trucks of known weight (the file format, [`calibration`], is apart so the
+//! engine does not depend on the procedure), [`cost323`] scores the result against ground truth,
+//! and [`evaluate`] matches records to truths and reports detection statistics and COST 323
+//! classes. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
 
 pub mod accel;
 pub mod axles;
 pub mod calibrate;
+pub mod calibration;
 pub mod cost323;
 pub mod engine;
 pub mod evaluate;
+pub mod event;
 pub mod fadfit;
+pub mod flags;
+pub mod freevib;
 pub mod il;
 pub mod offset;
 pub mod speed;
@@ -28,9 +36,26 @@ pub mod weigh;
 #[cfg(test)]
 mod tests;
 
-pub use calibrate::Calibration;
+pub use calibration::Calibration;
 pub use engine::{WimEngine, WimOutput};
+pub use event::Event;
 pub use il::InfluenceLine;
+
+/// Why an event is not weighed: the stored reason and the detail for the operator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reject {
+    pub reason: crate::model::RejectReason,
+    pub detail: String,
+}
+
+impl Reject {
+    pub fn new(reason: crate::model::RejectReason, detail: impl Into<String>) -> Self {
+        Self {
+            reason,
+            detail: detail.into(),
+        }
+    }
+}
 
 /// Errors of the wim room.
 #[derive(Debug, thiserror::Error, PartialEq)]
