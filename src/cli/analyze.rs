@@ -25,8 +25,9 @@ pub struct AnalyzeArgs {
     #[arg(long)]
     pub recording: PathBuf,
     /// Site file the recording was made with.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// The N-th weighed vehicle of the recording, from 0 (default 0).
     #[arg(long, conflicts_with = "time")]
     pub event: Option<usize>,
@@ -49,7 +50,7 @@ pub fn analysis_for(
 }
 
 pub fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
-    let site = Site::load(&args.config)?;
+    let site = super::load_site(args.config.as_deref())?;
     let (record, signals) = find_event(&site, &args)?;
     let analysis = analysis_for(&site, &record, &signals)?;
     write_outputs(&analysis, &args.out)?;

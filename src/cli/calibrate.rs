@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use crate::config::Site;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::model::{Block, SourceItem, VehicleTruth};
 use crate::store::{CalibrationMeta, Store};
@@ -23,8 +22,9 @@ pub enum Method {
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
     /// Site file.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Recording of the calibration trucks, with their ground truth.
     #[arg(long)]
     pub input: PathBuf,
@@ -39,7 +39,7 @@ pub struct CalibrateArgs {
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
-    let site = Site::load(&args.config)?;
+    let site = super::load_site(args.config.as_deref())?;
     let mut source = McapSource::open(&args.input)
         .with_context(|| format!("cannot open recording {}", args.input.display()))?;
     let mut blocks: Vec<Block> = Vec::new();
@@ -76,7 +76,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     let cal = calibrate(&site, &blocks, &truths, method, &created).context("calibration failed")?;
     std::fs::write(&args.out, cal.to_json())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!(
+    crate::outln!(
         "{}: {} blocks, {} known trucks{}",
         args.input.display(),
         blocks.len(),
@@ -86,9 +86,9 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         } else {
             String::new()
         }
-    );
+    )?;
     for l in &cal.lanes {
-        println!(
+        crate::outln!(
             "lane {}: {} trucks used, {:.1}–{:.1} °C, {:.2}–{:.2} m/s, acceleration line: {}",
             l.lane,
             l.trucks,
@@ -101,9 +101,9 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
             } else {
                 "no"
             }
-        );
+        )?;
     }
-    println!("wrote {}", args.out.display());
+    crate::outln!("wrote {}", args.out.display())?;
     if let Some(db) = &args.db {
         let rt = tokio::runtime::Runtime::new()?;
         let id = rt.block_on(async {
@@ -134,7 +134,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
             store.close().await;
             anyhow::Ok(id)
         })?;
-        println!("stored as calibration {id} (active) in {db}");
+        crate::outln!("stored as calibration {id} (active) in {db}")?;
     }
     Ok(())
 }

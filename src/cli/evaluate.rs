@@ -105,9 +105,9 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     };
     let report = evaluate(&records, &truths, &rejected, &opts);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", report.to_text());
+        crate::cli::write_stdout(format_args!("{}", report.to_text()))?;
     }
     Ok(())
 }

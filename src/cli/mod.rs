@@ -1,7 +1,19 @@
 //! The command line: one file per subcommand, each a thin layer over the rooms.
 
 use clap::{Parser, Subcommand};
+use std::io::Write;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Print a line on stdout like `println!`, but a closed pipe (`bridgewatch … | head -1`) is not
+/// an error: printing stops quietly and the command goes on to its normal exit code (see
+/// [`write_stdout`]). Evaluates to `std::io::Result<()>` for other write errors.
+#[macro_export]
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
 
 pub mod analyze;
 pub mod calibrate;
@@ -16,6 +28,47 @@ pub mod study;
 pub const EXIT_CONFIG: u8 = 2;
 /// Exit code for a runtime failure.
 pub const EXIT_RUNTIME: u8 = 1;
+
+/// Where `--config` looks when it is not given.
+pub const DEFAULT_CONFIG: &str = "config/default.toml";
+
+/// The site of `--config`. Without the option: `config/default.toml` when it exists in the
+/// working directory (the repository), otherwise the default site built into the binary — so
+/// `bridgewatch run` works from any folder of a fresh machine. Which one was used is logged.
+pub fn load_site(
+    config: Option<&std::path::Path>,
+) -> Result<crate::config::Site, crate::config::ConfigError> {
+    match config {
+        Some(path) => crate::config::Site::load(path),
+        None if std::path::Path::new(DEFAULT_CONFIG).is_file() => {
+            tracing::info!("site file {DEFAULT_CONFIG} (no --config given)");
+            crate::config::Site::load(DEFAULT_CONFIG)
+        }
+        None => {
+            tracing::info!(
+                "no --config given and no {DEFAULT_CONFIG} here: using the built-in default site"
+            );
+            Ok(crate::config::Site::default_site())
+        }
+    }
+}
+
+/// The error and its causes on one line, each cause once: a cause whose text the message
+/// already holds (a `thiserror` message that embeds its `#[source]`) is not repeated.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
 
 #[derive(Debug, Parser)]
 #[command(
@@ -48,6 +101,31 @@ pub enum Command {
     Study(study::StudyArgs),
 }
 
+static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// Write to stdout. When the reader has gone away (EPIPE: `| head -1`), the rest of the output is
+/// dropped without an error or a panic, and the command's exit code is unchanged; any other
+/// write error is returned. Rust ignores SIGPIPE, so the write fails with `BrokenPipe` instead of
+/// killing the process.
+pub fn write_stdout(args: std::fmt::Arguments<'_>) -> std::io::Result<()> {
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return Ok(());
+    }
+    let mut out = std::io::stdout().lock();
+    match out.write_fmt(args).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            STDOUT_CLOSED.store(true, Ordering::Relaxed);
+            Ok(())
+        }
+        r => r,
+    }
+}
+
+/// True once stdout was found closed.
+pub fn stdout_closed() -> bool {
+    STDOUT_CLOSED.load(Ordering::Relaxed)
+}
+
 /// Parse the command line and run it.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -65,7 +143,7 @@ pub fn main() -> ExitCode {
         Ok(None) => ExitCode::SUCCESS,
         Ok(Some(code)) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_line(&e));
             if e.downcast_ref::<crate::config::ConfigError>().is_some() {
                 ExitCode::from(EXIT_CONFIG)
             } else {

@@ -12,8 +12,9 @@ use crate::config::Site;
 use crate::daemon::replay::replay_to_store;
 use crate::store::Store;
 
-/// Exit code when the recording was processed only up to damage (truncated or corrupt file):
-/// everything before it is stored.
+/// Exit code when the recording was damaged: truncated or corrupt (processed up to the damage,
+/// everything before it stored), or with corrupt chunks, bad messages or refused blocks (each
+/// skipped alone, everything else stored).
 pub const EXIT_PARTIAL: u8 = 3;
 
 #[derive(Debug, Args)]
@@ -21,8 +22,9 @@ pub struct ReplayArgs {
     /// The recording (`bridgewatch simulate` or the daemon's hourly files).
     pub recording: PathBuf,
     /// Site file.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Influence-line calibration file (`bridgewatch calibrate`). Without it the database's
     /// active calibration is used, and without that the theoretical lines (records flagged
     /// UNCALIBRATED).
@@ -68,7 +70,7 @@ pub(crate) async fn load_calibration(
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
-    let site = Site::load(&args.config)?;
+    let site = super::load_site(args.config.as_deref())?;
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     rt.block_on(async move {
         let store = Store::open(&args.db)
@@ -90,9 +92,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
         bar.finish_and_clear();
         store.close().await;
         if args.json {
-            println!("{}", serde_json::to_string_pretty(&summary)?);
+            crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
         } else {
-            println!(
+            crate::outln!(
                 "{}: {} blocks in {:.1} s ({}× real time)",
                 args.recording.display(),
                 summary.blocks,
@@ -100,24 +102,41 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
                 summary
                     .speed_factor()
                     .map_or("–".to_string(), |f| format!("{f:.0}"))
-            );
-            println!(
+            )?;
+            crate::outln!(
                 "vehicles: {} new, {} already stored; rejected events: {} new, {} already stored; truths: {} new",
                 summary.vehicles.inserted,
                 summary.vehicles.duplicates,
                 summary.rejected.inserted,
                 summary.rejected.duplicates,
                 summary.truths.inserted
-            );
+            )?;
             if summary.bad_items > 0 {
-                println!("{} bad items skipped (see the log)", summary.bad_items);
+                crate::outln!("{} bad items skipped (see the log)", summary.bad_items)?;
             }
-            println!("recording: {}", summary.end);
+            if !summary.refused_blocks.is_empty() {
+                let list: Vec<String> = summary
+                    .refused_blocks
+                    .iter()
+                    .map(|(k, n)| format!("{n} {k}"))
+                    .collect();
+                crate::outln!("blocks refused at the edge: {}", list.join(", "))?;
+            }
+            crate::outln!("recording: {}", summary.end)?;
         }
         if summary.partial {
             eprintln!(
                 "warning: the recording was processed only up to the damage: {}",
                 summary.end
+            );
+            return Ok(Some(EXIT_PARTIAL));
+        }
+        if summary.damaged() {
+            eprintln!(
+                "warning: the recording is damaged: {} bad items and {} refused blocks were \
+                 skipped, everything else was processed",
+                summary.bad_items,
+                summary.refused_blocks.values().sum::<u64>()
             );
             return Ok(Some(EXIT_PARTIAL));
         }

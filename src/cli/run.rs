@@ -13,8 +13,9 @@ use crate::config::daemon::SourceKind;
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Site file (its `[daemon]` section holds the defaults of the flags below).
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Replay this MCAP recording instead of the simulator.
     #[arg(long, value_name = "FILE", conflicts_with = "tcp")]
     pub replay: Option<String>,
@@ -60,7 +61,7 @@ fn parse_speed(s: &str) -> Result<f64, String> {
 }
 
 fn site_with_overrides(args: &RunArgs) -> anyhow::Result<Site> {
-    let mut site = Site::load(&args.config)?;
+    let mut site = super::load_site(args.config.as_deref())?;
     let d = &mut site.daemon;
     if let Some(p) = &args.replay {
         d.source = SourceKind::Replay;

@@ -18,8 +18,9 @@ use crate::vbi::traffic::{TrafficGenerator, calibration_run};
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Site file.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: std::path::PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
     /// How long to simulate (e.g. 2h, 30min, 7d). With --calibration, the default is just long
     /// enough for the calibration trucks.
     #[arg(long)]
@@ -63,7 +64,7 @@ pub struct SimulateArgs {
 
 /// Apply the command-line overrides to the site's simulator section and validate again.
 pub fn site_with_overrides(args: &SimulateArgs) -> anyhow::Result<Site> {
-    let mut site = Site::load(&args.config)?;
+    let mut site = super::load_site(args.config.as_deref())?;
     let sim = &mut site.simulator;
     if let Some(class) = &args.road_class {
         sim.road.profile = if class.eq_ignore_ascii_case("smooth") {

@@ -9,7 +9,6 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config::Site;
 use crate::study::{self, Progress, StudyOptions};
 
 #[derive(Debug, Args)]
@@ -17,8 +16,9 @@ pub struct StudyArgs {
     /// The study to run; `list` prints the catalogue.
     pub name: String,
     /// Site file.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    /// Default: `config/default.toml` if that file exists here, else the built-in default site.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Output folder; the report goes to `<out>/<name>/`.
     #[arg(long, default_value = "studies")]
     pub out: PathBuf,
@@ -68,14 +68,14 @@ impl Progress for Bar {
 pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     if args.name == "list" {
         for (name, what) in study::catalogue() {
-            println!("{name:12} {what}");
+            crate::outln!("{name:12} {what}")?;
         }
         return Ok(());
     }
     if !(args.scale > 0.0 && args.scale.is_finite()) {
         anyhow::bail!("--scale must be a positive number, got {}", args.scale);
     }
-    let site = Site::load(&args.config)?;
+    let site = super::load_site(args.config.as_deref())?;
     let opts = StudyOptions {
         seed: args.seed,
         scale: args.scale,

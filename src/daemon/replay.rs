@@ -15,6 +15,7 @@ use anyhow::Context;
 
 use crate::config::Site;
 use crate::ingest::mcap::{EndOfFile, McapSource};
+use crate::ingest::validate::{BlockLimits, BlockValidator};
 use crate::model::SourceItem;
 use crate::store::{IngestBatch, InsertCounts, Store};
 use crate::wim::calibrate::Calibration;
@@ -37,10 +38,18 @@ pub struct ReplaySummary {
     pub end: String,
     /// True when the file was not read to a proper end (truncated or corrupt).
     pub partial: bool,
+    /// Blocks refused at the edge (`ingest::validate`), by reason; not processed.
+    pub refused_blocks: std::collections::BTreeMap<&'static str, u64>,
     pub elapsed_s: f64,
 }
 
 impl ReplaySummary {
+    /// True when anything of the recording was not processed: it was truncated or corrupt, a
+    /// chunk or message was bad, or a block was refused (`bridgewatch replay` exits with 3).
+    pub fn damaged(&self) -> bool {
+        self.partial || self.bad_items > 0 || self.refused_blocks.values().any(|n| *n > 0)
+    }
+
     /// Data seconds processed per wall-clock second.
     pub fn speed_factor(&self) -> Option<f64> {
         let (a, b) = (self.first_block_ns?, self.last_block_ns?);
@@ -59,8 +68,11 @@ pub async fn replay_to_store(
     on_bytes: impl Fn(u64) + Send + 'static,
 ) -> anyhow::Result<ReplaySummary> {
     let started = Instant::now();
+    let validator = BlockValidator::new(site, &BlockLimits::default(), &path.display().to_string());
+    let refused = validator.counts();
     let mut source = McapSource::open(path)
-        .with_context(|| format!("cannot open recording {}", path.display()))?;
+        .with_context(|| format!("cannot open recording {}", path.display()))?
+        .with_validator(validator);
     if let Some(name) = source
         .site()
         .and_then(|s| s.get("name"))
@@ -165,6 +177,10 @@ pub async fn replay_to_store(
     summary.first_block_ns = first;
     summary.bad_items = bad;
     summary.partial = !matches!(end, Some(EndOfFile::Complete));
+    summary.refused_blocks = refused.snapshot();
+    if refused.total() > 0 {
+        tracing::warn!(refused = ?summary.refused_blocks, "blocks refused at the edge");
+    }
     summary.end = match end {
         Some(e) => e.to_string(),
         None => "stopped before the end of the file".into(),

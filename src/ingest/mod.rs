@@ -12,6 +12,7 @@ pub mod mcap;
 pub mod proto;
 pub mod schema;
 pub mod tcp;
+pub mod validate;
 
 /// The ingest room's error: what went wrong while writing or reading a source, and where.
 #[derive(Debug, thiserror::Error)]

@@ -15,10 +15,12 @@
 //! crash loses only the last few seconds; [`McapSource`] reads such a crashed file up to its last
 //! complete chunk and says so.
 
+mod bounded;
 mod reader;
 mod recorder;
 mod rotate;
 
+pub use bounded::{MAX_CHUNK_BYTES, MAX_RECORD_BYTES};
 pub use reader::{EndOfFile, McapSource, ReadStats};
 pub use recorder::{McapRecorder, RecorderOptions, RecordingSummary};
 pub use rotate::{RotatingRecorder, hour_file_name};

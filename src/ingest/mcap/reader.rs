@@ -3,28 +3,27 @@
 //! The reader walks the file's top-level records itself (opcode, u64 length, body) so that it
 //! knows the byte offset of every record and can tell a file that was cut (a crash, a copy in
 //! progress) from one whose bytes were damaged. Each chunk is read whole (chunks are small, see
-//! `RecorderOptions`), decompressed and CRC-checked by the `mcap` crate's `ChunkReader` before
-//! any of its messages is handed out, so a corrupt chunk costs exactly its own messages. The
-//! summary section after the data-end record is not needed and is not read; memory stays at one
-//! chunk however large the file is.
+//! `RecorderOptions`), decompressed and CRC-checked (`bounded`) before any of its messages is
+//! handed out, so a corrupt chunk costs exactly its own messages. Every length prefix is checked
+//! against the bytes present and the documented limits before anything is allocated, so one
+//! flipped byte cannot make the reader allocate gigabytes. The summary section after the
+//! data-end record is not needed and is not read; memory stays at one chunk however large the
+//! file is.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fmt;
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
-use std::sync::Arc;
 
-use mcap::records::{self, Record, op};
+use mcap::records::op;
 
+use crate::ingest::validate::BlockValidator;
 use crate::ingest::{IngestError, proto};
 use crate::model::{SourceItem, TemperatureReading, VehicleTruth};
 
+use super::bounded::{self, MAX_CHUNK_BYTES, MAX_RECORD_BYTES};
 use super::{TOPIC_BLOCKS, TOPIC_SITE, TOPIC_TEMPERATURE, TOPIC_TRUTH};
-
-/// Records longer than this are treated as damage rather than allocated (our chunks are ~100 kB;
-/// other writers' default is 1 MB of uncompressed data per chunk).
-const RECORD_LENGTH_LIMIT: u64 = 1 << 30;
 
 /// How the file ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -69,6 +68,8 @@ pub struct ReadStats {
     pub bad_messages: u64,
     /// Chunks lost to corruption (each was yielded as an error item).
     pub corrupt_chunks: u64,
+    /// Blocks refused by the validator (see [`McapSource::with_validator`]); not yielded.
+    pub refused_blocks: u64,
     /// Messages whose log time is earlier than the previous message of the same topic.
     pub out_of_order: u64,
     /// Bytes of the file consumed so far.
@@ -97,13 +98,33 @@ impl<R: Read> Counting<R> {
         Ok(got)
     }
 
-    /// Read exactly `len` bytes (without allocating more than arrives); returns what arrived.
-    fn take_vec(&mut self, len: u64) -> std::io::Result<Vec<u8>> {
+    /// Read `len` bytes, allocating at most `len` (the caller has bounded it) and, when the size
+    /// of the input is unknown, no more than twice what actually arrives; returns what arrived.
+    fn take_vec(&mut self, len: u64, known_present: bool) -> std::io::Result<Vec<u8>> {
+        if known_present {
+            let mut out = vec![0u8; len as usize];
+            let got = self.fill(&mut out)?;
+            out.truncate(got);
+            return Ok(out);
+        }
         let mut out = Vec::with_capacity(len.min(1 << 20) as usize);
         let n = (&mut self.inner).take(len).read_to_end(&mut out)?;
         self.pos += n as u64;
         Ok(out)
     }
+
+    /// Skip `len` bytes without buffering them; returns how many were skipped.
+    fn skip(&mut self, len: u64) -> std::io::Result<u64> {
+        let n = std::io::copy(&mut (&mut self.inner).take(len), &mut std::io::sink())?;
+        self.pos += n;
+        Ok(n)
+    }
+}
+
+/// What the reader keeps of a channel definition.
+struct ChannelInfo {
+    topic: String,
+    message_encoding: String,
 }
 
 /// Replays an MCAP recording as [`SourceItem`]s.
@@ -113,11 +134,17 @@ impl<R: Read> Counting<R> {
 /// says whether the file was complete, truncated or corrupt. A corrupt chunk, an undecodable
 /// message or an unknown channel is yielded as an `Err` item and reading continues; damage to the
 /// file's framing yields one last `Err` ([`IngestError::Corrupt`]) and ends the iteration.
+///
+/// Memory is bounded whatever the bytes say: every record length is checked against the bytes
+/// left in the file and against [`MAX_CHUNK_BYTES`] / [`MAX_RECORD_BYTES`] before anything is
+/// allocated, and a chunk is decompressed into at most its declared (capped) size (`docs/mcap.md`,
+/// "Limits").
 pub struct McapSource<R: Read = BufReader<File>> {
     input: Counting<R>,
+    /// Total bytes of the input, when known (a file): lengths are checked against it.
+    size: Option<u64>,
     name: String,
-    schemas: HashMap<u16, Arc<mcap::Schema<'static>>>,
-    channels: HashMap<u16, Arc<mcap::Channel<'static>>>,
+    channels: HashMap<u16, ChannelInfo>,
     pending: VecDeque<Result<SourceItem, IngestError>>,
     site: Option<serde_json::Value>,
     end: Option<EndOfFile>,
@@ -126,6 +153,7 @@ pub struct McapSource<R: Read = BufReader<File>> {
     chunk_index: u64,
     last_time: HashMap<u16, u64>,
     last_record_end: u64,
+    validator: Option<BlockValidator>,
 }
 
 impl McapSource<BufReader<File>> {
@@ -136,9 +164,11 @@ impl McapSource<BufReader<File>> {
             context: format!("cannot open {}", path.display()),
             source,
         })?;
-        Self::from_reader(
+        let size = file.metadata().ok().map(|m| m.len());
+        Self::from_reader_sized(
             BufReader::with_capacity(1 << 16, file),
             &path.display().to_string(),
+            size,
         )
     }
 }
@@ -146,6 +176,16 @@ impl McapSource<BufReader<File>> {
 impl<R: Read> McapSource<R> {
     /// Read a recording from any byte stream; `name` identifies it in messages.
     pub fn from_reader(reader: R, name: &str) -> Result<Self, IngestError> {
+        Self::from_reader_sized(reader, name, None)
+    }
+
+    /// Read a recording from a byte stream of known total length (`size` bytes, the magic
+    /// included): record lengths beyond the end are recognised without reading.
+    pub fn from_reader_sized(
+        reader: R,
+        name: &str,
+        size: Option<u64>,
+    ) -> Result<Self, IngestError> {
         let mut input = Counting {
             inner: reader,
             pos: 0,
@@ -162,8 +202,8 @@ impl<R: Read> McapSource<R> {
         }
         let mut me = Self {
             input,
+            size,
             name: name.to_string(),
-            schemas: HashMap::new(),
             channels: HashMap::new(),
             pending: VecDeque::new(),
             site: None,
@@ -173,11 +213,25 @@ impl<R: Read> McapSource<R> {
             chunk_index: 0,
             last_time: HashMap::new(),
             last_record_end: 8,
+            validator: None,
         };
         while me.pending.is_empty() && me.end.is_none() && me.site.is_none() {
             me.step();
         }
         Ok(me)
+    }
+
+    /// Check every block against `validator` (the site, the limits, the previous block and the
+    /// wall clock) before yielding it; refused blocks are counted (in the validator's counts and
+    /// [`ReadStats::refused_blocks`]) and logged by the validator, and not yielded.
+    pub fn with_validator(mut self, validator: BlockValidator) -> Self {
+        self.validator = Some(validator);
+        self
+    }
+
+    /// The validator, if one was installed (for its counts).
+    pub fn validator(&self) -> Option<&BlockValidator> {
+        self.validator.as_ref()
     }
 
     /// The site the recording was made for (the `/bridgewatch/site` message, the serde form of
@@ -209,6 +263,16 @@ impl<R: Read> McapSource<R> {
             }
         }
         self.end = Some(end);
+    }
+
+    fn corrupt_chunk(&mut self, chunk: u64, offset: u64, reason: String) {
+        self.stats.corrupt_chunks += 1;
+        tracing::warn!(file = %self.name, chunk, offset, %reason, "corrupt chunk skipped");
+        self.pending.push_back(Err(IngestError::CorruptChunk {
+            chunk,
+            offset,
+            reason,
+        }));
     }
 
     /// Read one top-level record and queue what it yields.
@@ -254,22 +318,91 @@ impl<R: Read> McapSource<R> {
             // The data section is over; the summary section is not needed.
             return self.finish(EndOfFile::Complete);
         }
-        if len > RECORD_LENGTH_LIMIT {
-            return self.finish(if opcode == op::CHUNK && len == u64::MAX {
-                EndOfFile::Truncated {
-                    offset,
-                    reason: "the last chunk was never finished (its header still holds the \
-                             writer's placeholder length)"
-                        .into(),
-                }
-            } else {
-                EndOfFile::Corrupt {
-                    offset,
-                    reason: format!("record with opcode {opcode:#04x} declares {len} bytes, which is implausible"),
-                }
+        let what = if opcode == op::CHUNK {
+            "chunk"
+        } else {
+            "record"
+        };
+        if opcode == op::CHUNK && len == u64::MAX {
+            return self.finish(EndOfFile::Truncated {
+                offset,
+                reason: "the last chunk was never finished (its header still holds the \
+                         writer's placeholder length)"
+                    .into(),
             });
         }
-        let body = match self.input.take_vec(len) {
+        let remaining = self.size.map(|s| s.saturating_sub(self.input.pos));
+        if let Some(rem) = remaining
+            && len > rem
+        {
+            // Nothing to allocate: the bytes are not there.
+            return self.finish(EndOfFile::Truncated {
+                offset,
+                reason: format!(
+                    "the file ends in the middle of a {what} (it declares {len} bytes, {rem} are \
+                     present)"
+                ),
+            });
+        }
+        let limit = match opcode {
+            op::CHUNK => Some(MAX_CHUNK_BYTES),
+            op::SCHEMA | op::CHANNEL | op::MESSAGE => Some(MAX_RECORD_BYTES),
+            // Header, message indexes, attachments, metadata, private records: not needed, and
+            // skipped without buffering.
+            _ => None,
+        };
+        let Some(limit) = limit else {
+            return match self.input.skip(len) {
+                Err(e) => self.finish(EndOfFile::Corrupt {
+                    offset,
+                    reason: format!("read error: {e}"),
+                }),
+                Ok(n) if n < len => {
+                    self.stats.bytes_read = self.input.pos;
+                    self.finish(EndOfFile::Truncated {
+                        offset,
+                        reason: format!(
+                            "the file ends in the middle of a record (it declares {len} bytes, \
+                             {n} are present)"
+                        ),
+                    })
+                }
+                Ok(_) => {
+                    self.stats.bytes_read = self.input.pos;
+                    self.last_record_end = self.input.pos;
+                }
+            };
+        };
+        if len > limit {
+            if opcode == op::CHUNK && remaining.is_some() {
+                // The bytes are in the file: step over the chunk without reading it into memory.
+                let chunk = self.chunk_index;
+                self.chunk_index += 1;
+                self.corrupt_chunk(
+                    chunk,
+                    offset,
+                    format!("it declares {len} bytes, more than the limit of {limit}"),
+                );
+                return match self.input.skip(len) {
+                    Err(e) => self.finish(EndOfFile::Corrupt {
+                        offset,
+                        reason: format!("read error: {e}"),
+                    }),
+                    Ok(_) => {
+                        self.stats.bytes_read = self.input.pos;
+                        self.last_record_end = self.input.pos;
+                    }
+                };
+            }
+            return self.finish(EndOfFile::Corrupt {
+                offset,
+                reason: format!(
+                    "record with opcode {opcode:#04x} declares {len} bytes, more than the limit \
+                     of {limit}"
+                ),
+            });
+        }
+        let body = match self.input.take_vec(len, remaining.is_some()) {
             Ok(b) => b,
             Err(e) => {
                 return self.finish(EndOfFile::Corrupt {
@@ -280,11 +413,6 @@ impl<R: Read> McapSource<R> {
         };
         self.stats.bytes_read = self.input.pos;
         if (body.len() as u64) < len {
-            let what = if opcode == op::CHUNK {
-                "chunk"
-            } else {
-                "record"
-            };
             return self.finish(EndOfFile::Truncated {
                 offset,
                 reason: format!(
@@ -294,100 +422,87 @@ impl<R: Read> McapSource<R> {
             });
         }
         self.last_record_end = self.input.pos;
-        match opcode {
-            op::CHUNK => self.read_chunk(offset, &body),
-            op::SCHEMA | op::CHANNEL | op::MESSAGE => match mcap::parse_record(opcode, &body) {
-                Ok(rec) => self.handle_record(rec.into_owned(), offset),
-                Err(e) => self.finish(EndOfFile::Corrupt {
-                    offset,
-                    reason: format!("record with opcode {opcode:#04x} does not parse: {e}"),
-                }),
-            },
-            // Header, message indexes, attachments, metadata, private records: not needed.
-            _ => {}
+        let parsed = match opcode {
+            op::CHUNK => return self.read_chunk(offset, &body),
+            op::SCHEMA => bounded::schema(&body).map(|_| ()),
+            op::CHANNEL => bounded::channel(&body).map(|c| self.define_channel(&c)),
+            _ => bounded::message(&body).map(|m| self.handle_message(&m, offset)),
+        };
+        if let Err(reason) = parsed {
+            self.finish(EndOfFile::Corrupt {
+                offset,
+                reason: format!("record with opcode {opcode:#04x} does not parse: {reason}"),
+            });
         }
+    }
+
+    fn define_channel(&mut self, c: &bounded::ChannelRec<'_>) {
+        self.channels.insert(
+            c.id,
+            ChannelInfo {
+                topic: c.topic.to_string(),
+                message_encoding: c.message_encoding.to_string(),
+            },
+        );
     }
 
     fn read_chunk(&mut self, offset: u64, body: &[u8]) {
         let chunk = self.chunk_index;
         self.chunk_index += 1;
-        let corrupt = |me: &mut Self, reason: String| {
-            me.stats.corrupt_chunks += 1;
-            tracing::warn!(file = %me.name, chunk, offset, %reason, "corrupt chunk skipped");
-            me.pending.push_back(Err(IngestError::CorruptChunk {
-                chunk,
-                offset,
-                reason,
-            }));
-        };
-        let (header, data) = match mcap::parse_record(op::CHUNK, body) {
-            Ok(Record::Chunk { header, data }) => (header, data),
-            Ok(_) => unreachable!("parse_record(CHUNK) returns a chunk"),
-            Err(e) => return corrupt(self, format!("its header does not parse: {e}")),
-        };
-        let reader = match mcap::read::ChunkReader::new(header, &data) {
+        let records = match bounded::chunk_records(body) {
             Ok(r) => r,
-            Err(e) => return corrupt(self, e.to_string()),
+            Err(reason) => return self.corrupt_chunk(chunk, offset, reason),
         };
-        // Collect the whole chunk first: the CRC is checked after its last record.
-        let mut recs: Vec<Record<'static>> = Vec::new();
-        for r in reader {
-            match r {
-                Ok(rec) => recs.push(rec.into_owned()),
-                Err(e) => return corrupt(self, e.to_string()),
+        // Check the whole chunk's framing first: its messages are never half-delivered.
+        enum Rec<'a> {
+            Channel(bounded::ChannelRec<'a>),
+            Message(bounded::MessageRec<'a>),
+        }
+        let mut recs = Vec::new();
+        let walked = bounded::walk(&records).and_then(|list| {
+            for (opcode, body) in list {
+                match opcode {
+                    op::SCHEMA => {
+                        bounded::schema(body)?;
+                    }
+                    op::CHANNEL => recs.push(Rec::Channel(bounded::channel(body)?)),
+                    op::MESSAGE => recs.push(Rec::Message(bounded::message(body)?)),
+                    _ => {}
+                }
             }
+            Ok(())
+        });
+        if let Err(reason) = walked {
+            return self.corrupt_chunk(chunk, offset, reason);
         }
         for rec in recs {
-            self.handle_record(rec, offset);
+            match rec {
+                Rec::Channel(c) => self.define_channel(&c),
+                Rec::Message(m) => self.handle_message(&m, offset),
+            }
         }
     }
 
-    fn handle_record(&mut self, rec: Record<'static>, offset: u64) {
-        match rec {
-            Record::Schema { header, data } => {
-                let schema = mcap::Schema {
-                    id: header.id,
-                    name: header.name,
-                    encoding: header.encoding,
-                    data,
-                };
-                self.schemas.insert(schema.id, Arc::new(schema));
-            }
-            Record::Channel(ch) => {
-                let schema = self.schemas.get(&ch.schema_id).cloned();
-                let channel = mcap::Channel {
-                    id: ch.id,
-                    topic: ch.topic,
-                    schema,
-                    message_encoding: ch.message_encoding,
-                    metadata: ch.metadata,
-                };
-                self.channels.insert(channel.id, Arc::new(channel));
-            }
-            Record::Message { header, data } => self.handle_message(header, &data, offset),
-            _ => {}
-        }
-    }
-
-    fn handle_message(&mut self, header: records::MessageHeader, data: &[u8], offset: u64) {
+    fn handle_message(&mut self, m: &bounded::MessageRec<'_>, offset: u64) {
         let message_index = self.message_index;
         self.message_index += 1;
-        let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+        let Some(channel) = self.channels.get(&m.channel_id) else {
             self.stats.bad_messages += 1;
             self.pending.push_back(Err(IngestError::UnknownChannel {
-                channel_id: header.channel_id,
+                channel_id: m.channel_id,
                 message_index,
                 offset,
             }));
             return;
         };
+        let data = m.data;
         let topic = channel.topic.as_str();
         *self.stats.messages.entry(topic.to_string()).or_insert(0) += 1;
-        let last = self.last_time.entry(header.channel_id).or_insert(0);
-        if header.log_time < *last {
+        let last = self.last_time.entry(m.channel_id).or_insert(0);
+        if m.log_time < *last {
             self.stats.out_of_order += 1;
         }
-        *last = header.log_time;
+        *last = m.log_time;
         let expected = match topic {
             TOPIC_BLOCKS => "protobuf",
             TOPIC_SITE | TOPIC_TEMPERATURE | TOPIC_TRUTH => "json",
@@ -448,6 +563,15 @@ impl<R: Read> Iterator for McapSource<R> {
     fn next(&mut self) -> Option<Self::Item> {
         loop {
             if let Some(item) = self.pending.pop_front() {
+                // Validated as it is handed out (not as it is decoded), so a validator installed
+                // after `open` sees every block, and the wall clock is read when it matters.
+                if let (Some(v), Ok(SourceItem::Block(b))) = (self.validator.as_mut(), &item)
+                    && v.check(b, BlockValidator::wall_clock_ns()).is_err()
+                {
+                    // Counted and logged (summarised) by the validator.
+                    self.stats.refused_blocks += 1;
+                    continue;
+                }
                 return Some(item);
             }
             if self.end.is_some() {
