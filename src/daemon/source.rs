@@ -16,6 +16,7 @@ use crate::config::Site;
 use crate::config::daemon::SourceKind;
 use crate::ingest::mcap::McapSource;
 use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
+use crate::ingest::validate::{BlockLimits, BlockValidator};
 use crate::model::{NS_PER_S, SourceItem};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
@@ -114,12 +115,14 @@ pub fn spawn(
                     run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop)
                 }
                 SourceKind::Replay => run_replay(
+                    &site,
                     cfg.replay_path.as_deref().unwrap_or_default(),
                     cfg.speed,
                     &tx,
                     &stop,
                 ),
                 SourceKind::Tcp => run_tcp(
+                    &site,
                     cfg.tcp_address.clone().unwrap_or_default(),
                     cfg.queue_capacity,
                     &tx,
@@ -163,9 +166,17 @@ fn run_simulator(
     "the simulation ended".into()
 }
 
-fn run_replay(path: &str, speed: f64, tx: &SyncSender<SourceMsg>, stop: &AtomicBool) -> String {
+fn run_replay(
+    site: &Site,
+    path: &str,
+    speed: f64,
+    tx: &SyncSender<SourceMsg>,
+    stop: &AtomicBool,
+) -> String {
+    // Edge validation (docs/mcap.md, "Block validation"); `validator.counts()` for metrics.
+    let validator = BlockValidator::new(site, &BlockLimits::default(), path);
     let mut source = match McapSource::open(path) {
-        Ok(s) => s,
+        Ok(s) => s.with_validator(validator),
         Err(e) => return format!("cannot open recording {path}: {e}"),
     };
     let mut pacer = Pacer::new(speed);
@@ -191,14 +202,21 @@ fn run_replay(path: &str, speed: f64, tx: &SyncSender<SourceMsg>, stop: &AtomicB
 }
 
 fn run_tcp(
+    site: &Site,
     addr: String,
     capacity: usize,
     tx: &SyncSender<SourceMsg>,
     stop: &AtomicBool,
     runtime: tokio::runtime::Handle,
 ) -> String {
+    // Edge validation (docs/tcp-feed.md); `validator.counts()` for metrics.
     let options = ClientOptions {
         channel_capacity: capacity,
+        validator: Some(BlockValidator::new(
+            site,
+            &BlockLimits::default(),
+            &format!("tcp {addr}"),
+        )),
         ..ClientOptions::default()
     };
     let (mut rx, handle) = {

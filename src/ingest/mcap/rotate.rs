@@ -3,7 +3,7 @@
 //! The daemon records everything it ingests so that it can be re-processed later. One file per
 //! UTC hour of item time keeps files small enough to copy and to lose (a crash costs the last
 //! chunk of the current hour, the other hours are finished files). Files are named
-//! `<prefix>-YYYYMMDDTHH.mcap`, the prefix being the site name made file-safe; an existing file is
+//! `<prefix>-YYYYMMDDTHH.mcap`, the prefix being the site name made file-safe ASCII; an existing file is
 //! never overwritten (a restart within the hour writes `<prefix>-YYYYMMDDTHH-1.mcap`, …).
 
 use std::fs::File;
@@ -28,14 +28,21 @@ pub fn hour_file_name(prefix: &str, time_ns: i64) -> String {
     )
 }
 
-/// A file-safe prefix from a site name: lowercase letters, digits and `-`.
+/// A file-safe ASCII prefix from a site name: lowercase ASCII letters, digits and `-`. Latin
+/// letters with diacritics lose them (`Šentvid` → `sentvid`), so the archive's names survive any
+/// file system, `scp`, zip tool or shell locale; other characters separate words.
 fn slug(name: &str) -> String {
     let mut out = String::new();
-    for ch in name.chars() {
-        if ch.is_alphanumeric() {
-            out.extend(ch.to_lowercase());
-        } else if !out.ends_with('-') && !out.is_empty() {
-            out.push('-');
+    for ch in name.chars().flat_map(|c| c.to_lowercase()) {
+        let ascii = if ch.is_ascii_alphanumeric() {
+            Some(ch.to_string())
+        } else {
+            fold_latin(ch).map(str::to_string)
+        };
+        match ascii {
+            Some(a) => out.push_str(&a),
+            None if !out.ends_with('-') && !out.is_empty() => out.push('-'),
+            None => {}
         }
     }
     let out = out.trim_end_matches('-').to_string();
@@ -44,6 +51,34 @@ fn slug(name: &str) -> String {
     } else {
         out
     }
+}
+
+/// The ASCII base of a lowercase Latin letter with a diacritic (Central European and Western
+/// letters), if it is one.
+fn fold_latin(c: char) -> Option<&'static str> {
+    Some(match c {
+        'à' | 'á' | 'â' | 'ã' | 'ä' | 'å' | 'ā' | 'ă' | 'ą' => "a",
+        'æ' => "ae",
+        'ç' | 'ć' | 'č' | 'ĉ' | 'ċ' => "c",
+        'ď' | 'đ' | 'ð' => "d",
+        'è' | 'é' | 'ê' | 'ë' | 'ē' | 'ė' | 'ę' | 'ě' => "e",
+        'ğ' | 'ģ' => "g",
+        'ì' | 'í' | 'î' | 'ï' | 'ī' | 'į' | 'ı' => "i",
+        'ķ' => "k",
+        'ĺ' | 'ļ' | 'ľ' | 'ł' => "l",
+        'ñ' | 'ń' | 'ņ' | 'ň' => "n",
+        'ò' | 'ó' | 'ô' | 'õ' | 'ö' | 'ø' | 'ō' | 'ő' => "o",
+        'œ' => "oe",
+        'ŕ' | 'ř' => "r",
+        'ś' | 'š' | 'ş' | 'ș' => "s",
+        'ß' => "ss",
+        'ť' | 'ţ' | 'ț' => "t",
+        'ù' | 'ú' | 'û' | 'ü' | 'ū' | 'ů' | 'ű' | 'ų' => "u",
+        'ý' | 'ÿ' => "y",
+        'ź' | 'ż' | 'ž' => "z",
+        'þ' => "th",
+        _ => return None,
+    })
 }
 
 /// Records items into one MCAP file per UTC hour of item time.
@@ -185,7 +220,23 @@ mod tests {
 
     #[test]
     fn slugs_are_file_safe() {
-        assert_eq!(slug("Šentvid culvert (6 m)"), "šentvid-culvert-6-m");
+        assert_eq!(slug("Šentvid culvert (6 m)"), "sentvid-culvert-6-m");
+        assert_eq!(slug("Šentvid culvert (model)"), "sentvid-culvert-model");
+        assert_eq!(
+            slug("Most čez Ljubljanico – Đakovo"),
+            "most-cez-ljubljanico-dakovo"
+        );
+        assert_eq!(slug("Brücke Großhöflein"), "brucke-grosshoflein");
+        assert_eq!(slug("Мост 7"), "7");
         assert_eq!(slug("***"), "site");
+        assert_eq!(slug("東京"), "site");
+        for name in ["Šentvid culvert (6 m)", "Мост 7", "Œuvre d’art", "a/b\\c:d"] {
+            let s = slug(name);
+            assert!(
+                s.bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-'),
+                "{name} -> {s}"
+            );
+        }
     }
 }

@@ -9,6 +9,7 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
 use crate::ingest::IngestError;
+use crate::ingest::validate::BlockValidator;
 use crate::model::SourceItem;
 
 use super::frame::{
@@ -26,6 +27,10 @@ pub struct ClientOptions {
     pub idle_timeout: Duration,
     /// Capacity of the event channel (back-pressure: the reader waits when it is full).
     pub channel_capacity: usize,
+    /// Edge validation of blocks (`ingest::validate`): a refused block is not sent on; it is
+    /// counted in the validator's shared counts and logged by it. `None`: every block passes.
+    /// The previous-block time survives reconnections (a logger resending a block is refused).
+    pub validator: Option<BlockValidator>,
 }
 
 impl Default for ClientOptions {
@@ -35,6 +40,7 @@ impl Default for ClientOptions {
             max_backoff: Duration::from_secs(30),
             idle_timeout: Duration::from_secs(30),
             channel_capacity: 64,
+            validator: None,
         }
     }
 }
@@ -67,6 +73,7 @@ pub fn spawn_client(
 async fn run_client(addr: String, options: ClientOptions, tx: mpsc::Sender<FeedEvent>) {
     let mut backoff = options.initial_backoff;
     let mut gaps = GapDetector::default();
+    let mut validator = options.validator.clone();
     loop {
         let stream = match TcpStream::connect(&addr).await {
             Ok(s) => s,
@@ -85,10 +92,11 @@ async fn run_client(addr: String, options: ClientOptions, tx: mpsc::Sender<FeedE
         if tx.send(FeedEvent::Connected).await.is_err() {
             return;
         }
-        let reason = match read_connection(stream, &options, &tx, &mut gaps).await {
-            Ok(reason) => reason,
-            Err(()) => return, // the receiver is gone
-        };
+        let reason =
+            match read_connection(stream, &options, &tx, &mut gaps, validator.as_mut()).await {
+                Ok(reason) => reason,
+                Err(()) => return, // the receiver is gone
+            };
         tracing::warn!(%addr, %reason, "logger connection ended");
         if tx.send(FeedEvent::Disconnected(reason)).await.is_err() {
             return;
@@ -102,6 +110,7 @@ async fn read_connection(
     options: &ClientOptions,
     tx: &mpsc::Sender<FeedEvent>,
     gaps: &mut GapDetector,
+    mut validator: Option<&mut BlockValidator>,
 ) -> Result<String, ()> {
     let mut decoder = FrameDecoder::new();
     let mut buf = vec![0u8; 64 * 1024];
@@ -128,6 +137,11 @@ async fn read_connection(
                                 "blocks lost"
                             );
                             tx.send(FeedEvent::Gap(gap)).await.map_err(|_| ())?;
+                        }
+                        if let (SourceItem::Block(b), Some(v)) = (&item, validator.as_deref_mut())
+                            && v.check(b, BlockValidator::wall_clock_ns()).is_err()
+                        {
+                            continue; // counted and logged by the validator
                         }
                         FeedEvent::Item(item)
                     }
@@ -209,7 +223,71 @@ mod tests {
             max_backoff: Duration::from_millis(100),
             idle_timeout: Duration::from_secs(5),
             channel_capacity: 4,
+            validator: None,
         }
+    }
+
+    /// With a validator, implausible blocks never reach the receiver and are counted by reason.
+    #[tokio::test]
+    async fn the_client_refuses_implausible_blocks() {
+        use crate::config::Site;
+        use crate::ingest::validate::{BlockLimits, RefusalReason};
+        let site = Site::default_site();
+        let t0 = 1_797_192_000 * crate::model::NS_PER_S;
+        let good = |seq: u64| {
+            SourceItem::Block(Block {
+                seq,
+                start_ns: t0 + seq as i64 * crate::model::NS_PER_S,
+                sample_rate_hz: site.sample_rate_hz,
+                channels: site
+                    .channels
+                    .iter()
+                    .map(|c| ChannelSamples::all_valid(c.id, vec![0.0; site.block_samples]))
+                    .collect(),
+                temperature_c: None,
+                temperature_age_s: None,
+            })
+        };
+        let mut nan = good(1);
+        if let SourceItem::Block(b) = &mut nan {
+            b.channels[0].samples[0] = f32::NAN;
+        }
+        let mut short = good(2);
+        if let SourceItem::Block(b) = &mut short {
+            for c in &mut b.channels {
+                c.samples.truncate(7);
+                c.valid.truncate(7);
+            }
+        }
+        let items = vec![good(0), nan, short, good(0), good(3)];
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let validator = BlockValidator::new(&site, &BlockLimits::default(), "test feed");
+        let counts = validator.counts();
+        let options = ClientOptions {
+            validator: Some(validator),
+            ..fast()
+        };
+        let (mut rx, client) = spawn_client(addr.to_string(), options);
+        let server =
+            tokio::spawn(async move { serve(&listener, items, serde_json::json!({})).await });
+        let mut seqs = Vec::new();
+        while seqs.len() < 2 {
+            let e = tokio::time::timeout(Duration::from_secs(10), rx.recv())
+                .await
+                .unwrap()
+                .unwrap();
+            if let FeedEvent::Item(SourceItem::Block(b)) = e {
+                seqs.push(b.seq);
+            }
+        }
+        assert_eq!(seqs, [0, 3]);
+        assert_eq!(counts.get(RefusalReason::NonFinite), 1);
+        assert_eq!(counts.get(RefusalReason::SampleCount), 1);
+        assert_eq!(counts.get(RefusalReason::TimeBackwards), 1);
+        server.await.unwrap().unwrap();
+        drop(rx);
+        client.abort();
     }
 
     #[tokio::test]
