@@ -19,6 +19,7 @@ use crate::config::Site;
 use crate::config::daemon::Source;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
+use crate::ingest::validate::{BlockLimits, BlockValidator};
 use crate::model::{NS_PER_S, SourceItem};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
@@ -143,9 +144,14 @@ pub fn spawn(
                     run_simulator(&site, cfg.seed, resume, cfg.speed, &tx, &stop),
                     true,
                 ),
-                Source::Replay { path } => run_replay(path, cfg.speed, replay_from_ns, &tx, &stop),
+                Source::Replay { path } => {
+                    run_replay(&site, path, cfg.speed, replay_from_ns, &tx, &stop)
+                }
                 Source::Tcp { address } => (
-                    run_tcp(address.clone(), cfg.queue_capacity, &tx, &stop, runtime),
+                    run_tcp(
+                        &site,
+                        address.clone(),
+                        cfg.queue_capacity, &tx, &stop, runtime),
                     true,
                 ),
             };
@@ -190,14 +196,17 @@ fn run_simulator(
 
 /// Plays a recording from `from_ns` on; `(why it ended, whether it was read to a proper end)`.
 fn run_replay(
+    site: &Site,
     path: &str,
     speed: f64,
     from_ns: Option<i64>,
     tx: &SyncSender<WeighMsg>,
     stop: &AtomicBool,
 ) -> (String, bool) {
+    // Edge validation (docs/mcap.md, "Block validation"); `validator.counts()` for metrics.
+    let validator = BlockValidator::new(site, &BlockLimits::default(), path);
     let mut source = match McapSource::open(path) {
-        Ok(s) => s,
+        Ok(s) => s.with_validator(validator),
         Err(e) => return (format!("cannot open recording {path}: {e}"), true),
     };
     let mut pacer = Pacer::new(speed);
@@ -234,14 +243,21 @@ fn run_replay(
 }
 
 fn run_tcp(
+    site: &Site,
     addr: String,
     capacity: usize,
     tx: &SyncSender<WeighMsg>,
     stop: &AtomicBool,
     runtime: tokio::runtime::Handle,
 ) -> String {
+    // Edge validation (docs/tcp-feed.md); `validator.counts()` for metrics.
     let options = ClientOptions {
         channel_capacity: capacity,
+        validator: Some(BlockValidator::new(
+            site,
+            &BlockLimits::default(),
+            &format!("tcp {addr}"),
+        )),
         ..ClientOptions::default()
     };
     let (mut rx, handle) = {

@@ -884,7 +884,7 @@ impl WimEngine {
         ZeroState {
             zero: self.zero.clone(),
             noise: self.lanes.iter().map(|l| l.noise).collect(),
-            chi2: self.lanes.iter().map(|l| (l.chi2_sum, l.chi2_n)).collect(),
+            chi2: self.lanes.iter().map(|l| l.fits.state()).collect(),
             next_index: self.ring.next_index(),
             expected_seq: self.expected_seq,
         }
@@ -907,8 +907,7 @@ impl WimEngine {
         }
         for ((ls, n), (sum, count)) in self.lanes.iter_mut().zip(&s.noise).zip(&s.chi2) {
             ls.noise.continue_from(n);
-            ls.chi2_sum = *sum;
-            ls.chi2_n = *count;
+            ls.fits = FitHistory::from_state((*sum, *count));
             ls.trigger.reset();
             ls.last_event = None;
         }
@@ -928,6 +927,6 @@ impl WimEngine {
             .iter()
             .filter_map(|l| l.trigger.active_start(&self.trig))
             .min()
-            .map(|s| self.time_ns(s as f64))
+            .map(|s| self.clock.time_ns(s as f64))
     }
 }

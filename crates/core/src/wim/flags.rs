@@ -28,6 +28,16 @@ impl FitHistory {
         self.n += 1;
         false
     }
+
+    /// The running sum and count, for a checkpoint.
+    pub fn state(&self) -> (f64, u64) {
+        (self.sum, self.n)
+    }
+
+    /// Continue from a checkpoint's [`Self::state`].
+    pub fn from_state((sum, n): (f64, u64)) -> Self {
+        FitHistory { sum, n }
+    }
 }
 
 /// What the strain-result flags read besides the result.
