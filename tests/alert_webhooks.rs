@@ -13,7 +13,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::post;
 use bridgewatch::alert::{
-    AlarmState, AlertConfig, AlertNotice, Alerter, BreakerState, Dispatcher, Receiver, ZERO_TIME,
+    AlarmStatus, AlertConfig, AlertNotice, Alerter, BreakerState, Dispatcher, Receiver, ZERO_TIME,
     fingerprint, rfc3339,
 };
 use bridgewatch::store::Store;
@@ -109,7 +109,7 @@ fn config(receivers: Vec<Receiver>) -> AlertConfig {
     }
 }
 
-fn notice(rule: &str, state: AlarmState, at_ns: i64) -> AlertNotice {
+fn notice(rule: &str, state: AlarmStatus, at_ns: i64) -> AlertNotice {
     let mut labels = BTreeMap::new();
     labels.insert("severity".to_string(), "warning".to_string());
     labels.insert("indicator".to_string(), "acc_steer_std_ratio".to_string());
@@ -167,7 +167,7 @@ async fn payload_has_alertmanager_shape_and_a_verifiable_signature() {
     let t_fire = 1_796_083_200_123_000_000; // 2026-12-01T00:00:00.123Z
     let t_res = t_fire + 3_600_000_000_000;
     let fired = alerter
-        .notify(&notice("std_ratio_high", AlarmState::Firing, t_fire))
+        .notify(&notice("std_ratio_high", AlarmStatus::Firing, t_fire))
         .await
         .unwrap();
     assert_eq!(fired.outbox_ids.len(), 1);
@@ -176,7 +176,7 @@ async fn payload_has_alertmanager_shape_and_a_verifiable_signature() {
     })
     .await;
     alerter
-        .notify(&notice("std_ratio_high", AlarmState::Resolved, t_res))
+        .notify(&notice("std_ratio_high", AlarmStatus::Resolved, t_res))
         .await
         .unwrap();
     wait_for("resolved webhook", Duration::from_secs(10), || {
@@ -288,7 +288,7 @@ async fn status_429_with_retry_after_is_honoured() {
     let (stop, stop_rx) = watch::channel(false);
     let task = dispatcher.spawn(stop_rx);
     alerter
-        .notify(&notice("r", AlarmState::Firing, 1))
+        .notify(&notice("r", AlarmStatus::Firing, 1))
         .await
         .unwrap();
     wait_for("third attempt", Duration::from_secs(10), || rx.count() >= 3).await;
@@ -326,7 +326,7 @@ async fn receiver_down_then_up_gets_every_notice_once_in_order() {
     let n = 20;
     for k in 0..n {
         alerter
-            .notify(&notice(&format!("rule{k:02}"), AlarmState::Firing, k))
+            .notify(&notice(&format!("rule{k:02}"), AlarmStatus::Firing, k))
             .await
             .unwrap();
     }
@@ -399,7 +399,7 @@ async fn circuit_breaker_opens_and_recovers() {
     let (stop, stop_rx) = watch::channel(false);
     let task = dispatcher.spawn(stop_rx);
     alerter
-        .notify(&notice("r", AlarmState::Firing, 1))
+        .notify(&notice("r", AlarmStatus::Firing, 1))
         .await
         .unwrap();
 
@@ -452,7 +452,7 @@ async fn a_restarted_dispatcher_resumes_from_the_outbox() {
         let alerter = Alerter::new(store.clone(), cfg.clone(), Some(dispatcher.handle()));
         for k in 0..6 {
             alerter
-                .notify(&notice(&format!("rule{k}"), AlarmState::Firing, k))
+                .notify(&notice(&format!("rule{k}"), AlarmStatus::Firing, k))
                 .await
                 .unwrap();
         }
@@ -512,13 +512,13 @@ async fn alarm_lifecycle_is_recorded_and_ack_is_not_notified() {
     ]);
     let alerter = Alerter::new(store.clone(), cfg, None);
     let t = alerter
-        .notify(&notice("x", AlarmState::Firing, 100))
+        .notify(&notice("x", AlarmStatus::Firing, 100))
         .await
         .unwrap();
     assert_eq!(t.outbox_ids.len(), 2, "one row per receiver");
     // A repeated firing refreshes the value but queues nothing.
     let again = alerter
-        .notify(&notice("x", AlarmState::Firing, 150))
+        .notify(&notice("x", AlarmStatus::Firing, 150))
         .await
         .unwrap();
     assert!(!again.changed && again.outbox_ids.is_empty());
@@ -528,7 +528,7 @@ async fn alarm_lifecycle_is_recorded_and_ack_is_not_notified() {
         .unwrap();
     assert_eq!(
         (acked.state, acked.acked_by.as_deref()),
-        (AlarmState::Acknowledged, Some("operator"))
+        (AlarmStatus::Acknowledged, Some("operator"))
     );
     assert_eq!(
         store.outbox_rows("a").await.unwrap().len(),
@@ -536,12 +536,12 @@ async fn alarm_lifecycle_is_recorded_and_ack_is_not_notified() {
         "ack sends nothing"
     );
     let res = alerter
-        .notify(&notice("x", AlarmState::Resolved, 300))
+        .notify(&notice("x", AlarmStatus::Resolved, 300))
         .await
         .unwrap();
     assert_eq!(
         (res.alarm.state, res.alarm.resolved_ns, res.outbox_ids.len()),
-        (AlarmState::Resolved, Some(300), 2)
+        (AlarmStatus::Resolved, Some(300), 2)
     );
     let ev: Vec<String> = store
         .alarm_events(t.alarm.id)
@@ -553,7 +553,7 @@ async fn alarm_lifecycle_is_recorded_and_ack_is_not_notified() {
     assert_eq!(ev, ["firing", "acknowledged", "resolved"]);
     assert!(
         alerter
-            .notify(&notice("x", AlarmState::Resolved, 400))
+            .notify(&notice("x", AlarmStatus::Resolved, 400))
             .await
             .is_err()
     );

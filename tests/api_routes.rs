@@ -16,7 +16,7 @@ use tower::ServiceExt;
 
 use bridgewatch::alert::{AlertConfig, Dispatcher, Receiver};
 use bridgewatch::api::{
-    self, ApiConfig, AppState, Command, CommandError, IngestStatus, Live, Metrics,
+    self, ApiConfig, AppState, CommandError, ControlCommand, IngestStatus, Live, Metrics,
 };
 use bridgewatch::config::Site;
 use bridgewatch::config::monitor::Statistic;
@@ -26,7 +26,7 @@ use bridgewatch::model::{
 use bridgewatch::monitor::{
     BinIndicators, Counters, IndicatorSnapshot, Phase, StatisticSnapshot as StatSnap, Summary,
 };
-use bridgewatch::store::{AlarmState, AlertNotice, NewOutbox, Store, now_ns};
+use bridgewatch::store::{AlarmStatus, AlertNotice, NewOutbox, Store, now_ns};
 use bridgewatch::wim::InfluenceLine;
 use bridgewatch::wim::calibrate::{
     Calibration, CalibrationMethod, FORMAT_VERSION, LaneCalibration,
@@ -115,7 +115,7 @@ async fn fixture(token: Option<&str>, daemon: Daemon, config: ApiConfig) -> Fx {
         .map(|i| (record(i), (i < 3).then(|| signals(i))))
         .collect();
     store.insert_vehicles(&rows).await.unwrap();
-    let (tx, mut rx) = mpsc::channel::<Command>(8);
+    let (tx, mut rx) = mpsc::channel::<ControlCommand>(8);
     let s2 = store.clone();
     tokio::spawn(async move {
         let mut parked = Vec::new();
@@ -125,7 +125,7 @@ async fn fixture(token: Option<&str>, daemon: Daemon, config: ApiConfig) -> Fx {
                 continue;
             }
             match cmd {
-                Command::Acknowledge {
+                ControlCommand::Acknowledge {
                     alarm_id,
                     by,
                     reply,
@@ -136,7 +136,7 @@ async fn fixture(token: Option<&str>, daemon: Daemon, config: ApiConfig) -> Fx {
                         .map_err(CommandError::from);
                     let _ = reply.send(r);
                 }
-                Command::ActivateCalibration { id, reply } => {
+                ControlCommand::ActivateCalibration { id, reply } => {
                     let r = s2
                         .activate_calibration(id)
                         .await
@@ -803,7 +803,7 @@ async fn body_over_the_limit_is_413_json() {
     assert_eq!(r.error(StatusCode::NOT_FOUND), "not_found");
 }
 
-fn notice(rule: &str, state: AlarmState, at_ns: i64) -> AlertNotice {
+fn notice(rule: &str, state: AlarmStatus, at_ns: i64) -> AlertNotice {
     AlertNotice {
         alarm_id: None,
         rule: rule.into(),
@@ -821,7 +821,7 @@ fn notice(rule: &str, state: AlarmState, at_ns: i64) -> AlertNotice {
 /// Fires alarm `rule` with one queued webhook for receiver "ops"; returns its id.
 async fn fire(store: &Store, rule: &str, at_ns: i64) -> i64 {
     store
-        .apply_alarm_transition(&notice(rule, AlarmState::Firing, at_ns), |_| {
+        .apply_alarm_transition(&notice(rule, AlarmStatus::Firing, at_ns), |_| {
             vec![NewOutbox {
                 receiver: "ops".into(),
                 fingerprint: "fp".into(),
@@ -841,7 +841,7 @@ async fn alarms_list_detail_and_acknowledge_through_the_daemon() {
     let b = fire(&f.store, "mean_shift", DEC1_NS + S).await;
     f.store
         .apply_alarm_transition(
-            &notice("mean_shift", AlarmState::Resolved, DEC1_NS + 2 * S),
+            &notice("mean_shift", AlarmStatus::Resolved, DEC1_NS + 2 * S),
             |_| vec![],
         )
         .await
@@ -936,7 +936,7 @@ async fn a_daemon_that_does_not_answer_gives_503_in_time() {
     // Nothing changed in the store.
     assert_eq!(
         f.store.alarm(a).await.unwrap().unwrap().state,
-        AlarmState::Firing
+        AlarmStatus::Firing
     );
 }
 

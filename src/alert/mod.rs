@@ -13,7 +13,7 @@ mod payload;
 pub mod sign;
 
 pub use crate::config::alert::{AlertConfig, Receiver};
-pub use crate::store::{AlarmState, AlertNotice};
+pub use crate::store::{AlarmStatus, AlertNotice};
 pub use dispatch::{
     Attempt, BreakerState, CircuitBreaker, Dispatcher, DispatcherHandle, ReceiverMetrics,
     full_jitter, parse_retry_after, retry_delay,

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::store::{AlarmRow, AlarmState};
+use crate::store::{AlarmRow, AlarmStatus};
 
 /// Alertmanager's `endsAt` for an alert that has not ended.
 pub const ZERO_TIME: &str = "0001-01-01T00:00:00Z";
@@ -88,7 +88,7 @@ pub fn build_payload(alarm: &AlarmRow, receiver: &str, external_url: &str) -> We
     let mut annotations = alarm.annotations.clone();
     annotations.insert("value".into(), fmt_num(alarm.value));
     annotations.insert("threshold".into(), fmt_num(alarm.threshold));
-    let status = if alarm.state == AlarmState::Resolved {
+    let status = if alarm.state == AlarmStatus::Resolved {
         "resolved"
     } else {
         "firing"

@@ -195,7 +195,7 @@ impl From<BytesRejection> for ApiError {
     }
 }
 
-/// The daemon's refusals of a [`Command`](super::Command), mapped to HTTP here and nowhere else.
+/// The daemon's refusals of a [`ControlCommand`](super::ControlCommand), mapped to HTTP here and nowhere else.
 impl From<crate::daemon::status::CommandError> for ApiError {
     fn from(e: crate::daemon::status::CommandError) -> Self {
         use crate::daemon::status::CommandError as C;

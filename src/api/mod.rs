@@ -3,7 +3,7 @@
 //!
 //! It exists so that everything the daemon knows is reachable over one documented interface
 //! (`/openapi.json`) without touching the database. Handlers read the [`Store`](crate::store::Store)
-//! and the daemon's [`Live`] picture; changes go to the daemon as [`Command`]s because the daemon
+//! and the daemon's [`Live`] picture; changes go to the daemon as [`ControlCommand`]s because the daemon
 //! owns the monitor and the engine. The layout follows launchbadge/realworld-axum-sqlx: one
 //! shared [`AppState`], one [`ApiError`] mapped to HTTP in one place (`error.rs`), one file per
 //! resource under `routes/`. Every error is a JSON body `{"error": {"code", "message"}}`; client
@@ -29,7 +29,7 @@ use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
 pub use error::ApiError;
-pub use state::{ApiConfig, AppState, Command, CommandError, IngestStatus, Live, Metrics};
+pub use state::{ApiConfig, AppState, CommandError, ControlCommand, IngestStatus, Live, Metrics};
 
 use routes::{alarms, calibration, charts, indicators, system, vehicles};
 

@@ -4,9 +4,9 @@
 //! Handlers only *read* on their own: the store (SQLite in WAL mode, so reads never block the
 //! ingest writer) and [`Live`], the small in-memory picture the daemon keeps up to date (current
 //! indicator snapshot, ingest status). Anything that changes the monitor or the weighing engine —
-//! acknowledging an alarm, activating a calibration — is sent to the daemon as a [`Command`]
+//! acknowledging an alarm, activating a calibration — is sent to the daemon as a [`ControlCommand`]
 //! with a one-shot reply channel, because the daemon owns those objects and must apply the change
-//! to them and to the store together. [`Live`], [`Metrics`] and [`Command`] are the daemon's
+//! to them and to the store together. [`Live`], [`Metrics`] and [`ControlCommand`] are the daemon's
 //! (`src/daemon/status.rs`); the API reads them and maps the daemon's [`CommandError`] to HTTP.
 
 use std::sync::Arc;
@@ -17,7 +17,7 @@ use tokio::sync::{mpsc, oneshot};
 use super::error::ApiError;
 use crate::alert::DispatcherHandle;
 use crate::config::Site;
-pub use crate::daemon::status::{Command, CommandError, IngestStatus, Live, Metrics};
+pub use crate::daemon::status::{CommandError, ControlCommand, IngestStatus, Live, Metrics};
 use crate::store::Store;
 
 /// What the handlers share; cheap to clone (every field is a handle).
@@ -30,7 +30,7 @@ pub struct AppState {
     pub config: Arc<ApiConfig>,
     pub metrics: Arc<Metrics>,
     /// Requests for the daemon (it owns the monitor and the engine).
-    pub commands: mpsc::Sender<Command>,
+    pub commands: mpsc::Sender<ControlCommand>,
     /// Webhook delivery counters, read at scrape time and by `/alarms/{id}`.
     pub dispatcher: Option<DispatcherHandle>,
 }
@@ -84,7 +84,7 @@ impl ApiConfig {
 }
 
 impl ApiConfig {
-    /// How long a handler waits for the daemon to answer a [`Command`]: 5 s, or less when the
+    /// How long a handler waits for the daemon to answer a [`ControlCommand`]: 5 s, or less when the
     /// request timeout is shorter (so the handler answers before the timeout layer does).
     pub fn command_timeout(&self) -> Duration {
         Duration::from_secs(5).min(self.request_timeout.mul_f64(0.8))
@@ -97,7 +97,7 @@ impl AppState {
     pub(crate) async fn ask<T>(
         &self,
         what: &str,
-        make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
+        make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> ControlCommand,
     ) -> Result<T, ApiError> {
         let (tx, rx) = oneshot::channel();
         let wait = self.config.command_timeout();

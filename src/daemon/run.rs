@@ -5,7 +5,7 @@
 //!  (simulator,    sync_channel  (WimStage, MCAP   tokio     (monitor,        per batch, with the
 //!   replay, TCP)  bounded        recorder)        bounded    alarms,          checkpoint)
 //!                                                            live status)  ──► alert outbox ──► dispatcher
-//!  API (axum) ◄── Live / Metrics / Store;  API ──Command──► writer task (ack, calibration)
+//!  API (axum) ◄── Live / Metrics / Store;  API ──ControlCommand──► writer task (ack, calibration)
 //! ```
 //!
 //! Delivery: every channel is bounded and every send blocks when it is full, so a slow stage
@@ -40,8 +40,8 @@ use crate::wim::Calibration;
 
 use super::pipeline::{Batch, BatchPolicy, ResumePoint, WimStage};
 use super::source::{self, SimulatorResume, SourceMsg, WeighMsg};
+use super::status::{CommandError, ControlCommand, IngestStatus, Live, Metrics};
 use super::writer::{SavedState, Writer};
-use super::status::{Command, CommandError, IngestStatus, Live, Metrics};
 
 /// What the writer receives from the weighing thread.
 enum WriterMsg {
@@ -157,7 +157,7 @@ pub async fn run(
     let alerter = Alerter::new(store.clone(), site.alert.clone(), dispatcher_handle.clone());
 
     // API.
-    let (cmd_tx, cmd_rx) = mpsc::channel::<Command>(16);
+    let (cmd_tx, cmd_rx) = mpsc::channel::<ControlCommand>(16);
     let state = AppState {
         store: store.clone(),
         site: Arc::new(site.clone()),
@@ -472,10 +472,10 @@ fn weigh_loop(
     }
 }
 
-async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender<WeighMsg>) {
+async fn handle_command(cmd: ControlCommand, writer: &mut Writer, weigh_tx: &SyncSender<WeighMsg>) {
     let store = writer.store.clone();
     match cmd {
-        Command::Acknowledge {
+        ControlCommand::Acknowledge {
             alarm_id,
             by,
             reply,
@@ -496,7 +496,7 @@ async fn handle_command(cmd: Command, writer: &mut Writer, weigh_tx: &SyncSender
             .await;
             let _ = reply.send(r);
         }
-        Command::ActivateCalibration { id, reply } => {
+        ControlCommand::ActivateCalibration { id, reply } => {
             let site = writer.site.clone();
             let r = async {
                 let c = store

@@ -151,7 +151,11 @@ pub fn spawn(
                     run_tcp(
                         &site,
                         address.clone(),
-                        cfg.queue_capacity, &tx, &stop, runtime),
+                        cfg.queue_capacity,
+                        &tx,
+                        &stop,
+                        runtime,
+                    ),
                     true,
                 ),
             };

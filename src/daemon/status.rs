@@ -1,5 +1,5 @@
 //! What the running daemon shows and accepts: the live status ([`Live`], [`IngestStatus`]), the
-//! Prometheus metrics registry ([`Metrics`]), and the [`Command`]s the API sends it with their
+//! Prometheus metrics registry ([`Metrics`]), and the [`ControlCommand`]s the API sends it with their
 //! daemon-side error ([`CommandError`]).
 //!
 //! These types belong to the daemon (issue 13 item 5, issue 15 item 10): the daemon writes them
@@ -178,7 +178,7 @@ pub struct IngestStatus {
 
 /// A change only the daemon can make; it replies on `reply`.
 #[derive(Debug)]
-pub enum Command {
+pub enum ControlCommand {
     /// Acknowledge alarm `alarm_id` (store row id) on behalf of `by`.
     Acknowledge {
         alarm_id: i64,
@@ -192,7 +192,7 @@ pub enum Command {
     },
 }
 
-/// Why the daemon could not carry out a [`Command`]; the API maps it to HTTP
+/// Why the daemon could not carry out a [`ControlCommand`]; the API maps it to HTTP
 /// (`From<CommandError> for ApiError`).
 #[derive(Debug, thiserror::Error)]
 pub enum CommandError {

@@ -14,12 +14,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use crate::alert::Alerter;
 use super::status::{Live, Metrics};
+use crate::alert::Alerter;
 use crate::config::Site;
-use crate::monitor::alarms::{AlarmEvent, AlarmState as MonitorAlarmState};
+use crate::monitor::alarms::{AlarmEvent, AlarmState};
 use crate::monitor::{Monitor, MonitorState};
-use crate::store::{AlarmState, AlertNotice, Checkpoint, IngestBatch, Store};
+use crate::store::{AlarmStatus, AlertNotice, Checkpoint, IngestBatch, Store};
 
 use super::pipeline::{Batch, ResumePoint};
 use super::run::RunSummary;
@@ -39,13 +39,13 @@ pub struct SavedState {
 /// A monitor alarm event as the outbox notice of its transition. Only transitions an operator
 /// is told about have one: `Inactive` and `Pending` are refused (returned as the error).
 impl TryFrom<&AlarmEvent> for AlertNotice {
-    type Error = MonitorAlarmState;
+    type Error = AlarmState;
 
     fn try_from(e: &AlarmEvent) -> Result<Self, Self::Error> {
         let state = match e.state {
-            MonitorAlarmState::Firing => AlarmState::Firing,
-            MonitorAlarmState::Resolved => AlarmState::Resolved,
-            MonitorAlarmState::Acknowledged => AlarmState::Acknowledged,
+            AlarmState::Firing => AlarmStatus::Firing,
+            AlarmState::Resolved => AlarmStatus::Resolved,
+            AlarmState::Acknowledged => AlarmStatus::Acknowledged,
             other => return Err(other),
         };
         let mut labels = e.labels.clone();

@@ -12,26 +12,26 @@ use super::{Store, StoreError};
 /// The state of an alarm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum AlarmState {
+pub enum AlarmStatus {
     Firing,
     Resolved,
     Acknowledged,
 }
 
-impl AlarmState {
+impl AlarmStatus {
     pub fn as_str(self) -> &'static str {
         match self {
-            AlarmState::Firing => "firing",
-            AlarmState::Resolved => "resolved",
-            AlarmState::Acknowledged => "acknowledged",
+            AlarmStatus::Firing => "firing",
+            AlarmStatus::Resolved => "resolved",
+            AlarmStatus::Acknowledged => "acknowledged",
         }
     }
 
-    fn parse(s: &str) -> AlarmState {
+    fn parse(s: &str) -> AlarmStatus {
         match s {
-            "resolved" => AlarmState::Resolved,
-            "acknowledged" => AlarmState::Acknowledged,
-            _ => AlarmState::Firing,
+            "resolved" => AlarmStatus::Resolved,
+            "acknowledged" => AlarmStatus::Acknowledged,
+            _ => AlarmStatus::Firing,
         }
     }
 }
@@ -47,7 +47,7 @@ pub struct AlertNotice {
     pub rule: String,
     /// Temperature bin index, if the rule is per bin.
     pub bin: Option<u32>,
-    pub state: AlarmState,
+    pub state: AlarmStatus,
     /// Indicator value that caused the transition.
     pub value: f64,
     pub threshold: f64,
@@ -67,7 +67,7 @@ pub struct AlarmRow {
     pub id: i64,
     pub rule: String,
     pub bin: Option<u32>,
-    pub state: AlarmState,
+    pub state: AlarmStatus,
     pub value: Option<f64>,
     pub threshold: Option<f64>,
     pub labels: BTreeMap<String, String>,
@@ -102,7 +102,7 @@ impl RawAlarm {
             id: self.id,
             rule: self.rule,
             bin: self.bin.map(|b| b as u32),
-            state: AlarmState::parse(&self.state),
+            state: AlarmStatus::parse(&self.state),
             value: self.value,
             threshold: self.threshold,
             labels: serde_json::from_str(&self.labels)?,
@@ -169,7 +169,7 @@ fn finite(v: f64) -> Option<f64> {
 async fn add_event(
     conn: &mut SqliteConnection,
     alarm_id: i64,
-    state: AlarmState,
+    state: AlarmStatus,
     at_ns: i64,
     value: Option<f64>,
     by: Option<&str>,
@@ -225,7 +225,7 @@ impl Store {
         let open = existing.filter(|a| a.resolved_ns.is_none());
         let value = finite(notice.value);
         let (id, notify) = match (notice.state, open) {
-            (AlarmState::Firing, None) => {
+            (AlarmStatus::Firing, None) => {
                 let (id,): (i64,) = sqlx::query_as(
                     "INSERT INTO alarms (rule, bin, state, value, threshold, labels, annotations, \
                      started_ns, updated_ns) VALUES (?, ?, 'firing', ?, ?, ?, ?, ?, ?) RETURNING id",
@@ -240,10 +240,10 @@ impl Store {
                 .bind(notice.at_ns)
                 .fetch_one(&mut *tx)
                 .await?;
-                add_event(&mut tx, id, AlarmState::Firing, notice.at_ns, value, None).await?;
+                add_event(&mut tx, id, AlarmStatus::Firing, notice.at_ns, value, None).await?;
                 (id, true)
             }
-            (AlarmState::Firing, Some(a)) => {
+            (AlarmStatus::Firing, Some(a)) => {
                 // Still firing: refresh the value, no new notification.
                 sqlx::query("UPDATE alarms SET value = ?, updated_ns = ? WHERE id = ?")
                     .bind(value)
@@ -263,7 +263,7 @@ impl Store {
                     outbox_ids: vec![],
                 });
             }
-            (AlarmState::Resolved, Some(a)) => {
+            (AlarmStatus::Resolved, Some(a)) => {
                 sqlx::query(
                     "UPDATE alarms SET state = 'resolved', value = ?, updated_ns = ?, \
                      resolved_ns = ? WHERE id = ?",
@@ -277,7 +277,7 @@ impl Store {
                 add_event(
                     &mut tx,
                     a.id,
-                    AlarmState::Resolved,
+                    AlarmStatus::Resolved,
                     notice.at_ns,
                     value,
                     None,
@@ -285,8 +285,8 @@ impl Store {
                 .await?;
                 (a.id, true)
             }
-            (AlarmState::Acknowledged, Some(a)) => {
-                if a.state == AlarmState::Acknowledged {
+            (AlarmStatus::Acknowledged, Some(a)) => {
+                if a.state == AlarmStatus::Acknowledged {
                     tx.commit().await?;
                     return Ok(AlarmTransition {
                         alarm: a,
@@ -307,7 +307,7 @@ impl Store {
                 add_event(
                     &mut tx,
                     a.id,
-                    AlarmState::Acknowledged,
+                    AlarmStatus::Acknowledged,
                     notice.at_ns,
                     None,
                     notice.by.as_deref(),
@@ -360,7 +360,7 @@ impl Store {
             alarm_id: Some(id),
             rule: a.rule,
             bin: a.bin,
-            state: AlarmState::Acknowledged,
+            state: AlarmStatus::Acknowledged,
             value: f64::NAN,
             threshold: f64::NAN,
             labels: BTreeMap::new(),

@@ -48,7 +48,7 @@ pub struct CalibrationMeta {
 
 /// A stored calibration version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Calibration {
+pub struct CalibrationRow {
     /// Version number (monotonic).
     pub id: i64,
     pub created_ns: i64,
@@ -58,8 +58,9 @@ pub struct Calibration {
     pub active: bool,
 }
 
+/// The calibration row as SQLite holds it (JSON as text, the flag as an integer).
 #[derive(FromRow)]
-struct CalibrationRow {
+struct CalibrationSql {
     id: i64,
     created_ns: i64,
     label: String,
@@ -68,9 +69,9 @@ struct CalibrationRow {
     active: i64,
 }
 
-impl CalibrationRow {
-    fn into_calibration(self) -> Result<Calibration, StoreError> {
-        Ok(Calibration {
+impl CalibrationSql {
+    fn into_row(self) -> Result<CalibrationRow, StoreError> {
+        Ok(CalibrationRow {
             id: self.id,
             created_ns: self.created_ns,
             label: self.label,
@@ -83,14 +84,11 @@ impl CalibrationRow {
 
 /// One indicator snapshot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IndicatorSnapshot {
+pub struct IndicatorSnapshotRow {
     pub id: i64,
     pub time_ns: i64,
     pub data: serde_json::Value,
 }
-
-/// A stored ground-truth vehicle.
-pub type StoredTruth = VehicleTruth;
 
 impl Store {
     /// Saves the monitor state and ingest checkpoint (replacing the previous one).
@@ -165,38 +163,36 @@ impl Store {
     }
 
     /// The active calibration, if one is set.
-    pub async fn active_calibration(&self) -> Result<Option<Calibration>, StoreError> {
-        let row: Option<CalibrationRow> = sqlx::query_as(
+    pub async fn active_calibration(&self) -> Result<Option<CalibrationRow>, StoreError> {
+        let row: Option<CalibrationSql> = sqlx::query_as(
             "SELECT id, created_ns, label, metadata, data, active FROM calibrations \
              WHERE active = 1",
         )
         .fetch_optional(&self.pool)
         .await?;
-        row.map(CalibrationRow::into_calibration).transpose()
+        row.map(CalibrationSql::into_row).transpose()
     }
 
     /// One calibration version.
-    pub async fn calibration(&self, id: i64) -> Result<Option<Calibration>, StoreError> {
-        let row: Option<CalibrationRow> = sqlx::query_as(
+    pub async fn calibration(&self, id: i64) -> Result<Option<CalibrationRow>, StoreError> {
+        let row: Option<CalibrationSql> = sqlx::query_as(
             "SELECT id, created_ns, label, metadata, data, active FROM calibrations WHERE id = ?",
         )
         .bind(id)
         .fetch_optional(&self.pool)
         .await?;
-        row.map(CalibrationRow::into_calibration).transpose()
+        row.map(CalibrationSql::into_row).transpose()
     }
 
     /// Every calibration version, newest first, without their data (`data` is `null`).
-    pub async fn list_calibrations(&self) -> Result<Vec<Calibration>, StoreError> {
-        let rows: Vec<CalibrationRow> = sqlx::query_as(
+    pub async fn list_calibrations(&self) -> Result<Vec<CalibrationRow>, StoreError> {
+        let rows: Vec<CalibrationSql> = sqlx::query_as(
             "SELECT id, created_ns, label, metadata, 'null' AS data, active FROM calibrations \
              ORDER BY id DESC",
         )
         .fetch_all(&self.pool)
         .await?;
-        rows.into_iter()
-            .map(CalibrationRow::into_calibration)
-            .collect()
+        rows.into_iter().map(CalibrationSql::into_row).collect()
     }
 
     /// Stores an indicator snapshot; returns its id.
@@ -216,7 +212,7 @@ impl Store {
     }
 
     /// The newest snapshot by time.
-    pub async fn latest_snapshot(&self) -> Result<Option<IndicatorSnapshot>, StoreError> {
+    pub async fn latest_snapshot(&self) -> Result<Option<IndicatorSnapshotRow>, StoreError> {
         let row: Option<(i64, i64, String)> = sqlx::query_as(
             "SELECT id, time_ns, data FROM indicator_snapshots ORDER BY time_ns DESC, id DESC \
              LIMIT 1",
@@ -224,7 +220,7 @@ impl Store {
         .fetch_optional(&self.pool)
         .await?;
         row.map(|(id, time_ns, data)| {
-            Ok(IndicatorSnapshot {
+            Ok(IndicatorSnapshotRow {
                 id,
                 time_ns,
                 data: serde_json::from_str(&data)?,
@@ -239,7 +235,7 @@ impl Store {
         from_ns: i64,
         to_ns: i64,
         limit: u32,
-    ) -> Result<Vec<IndicatorSnapshot>, StoreError> {
+    ) -> Result<Vec<IndicatorSnapshotRow>, StoreError> {
         let rows: Vec<(i64, i64, String)> = sqlx::query_as(
             "SELECT id, time_ns, data FROM indicator_snapshots WHERE time_ns >= ? AND time_ns < ? \
              ORDER BY time_ns, id LIMIT ?",
@@ -251,7 +247,7 @@ impl Store {
         .await?;
         rows.into_iter()
             .map(|(id, time_ns, data)| {
-                Ok(IndicatorSnapshot {
+                Ok(IndicatorSnapshotRow {
                     id,
                     time_ns,
                     data: serde_json::from_str(&data)?,
@@ -261,7 +257,7 @@ impl Store {
     }
 
     /// Ground-truth vehicles arriving within `[from_ns, to_ns)`, by arrival time.
-    pub async fn truths(&self, from_ns: i64, to_ns: i64) -> Result<Vec<StoredTruth>, StoreError> {
+    pub async fn truths(&self, from_ns: i64, to_ns: i64) -> Result<Vec<VehicleTruth>, StoreError> {
         #[allow(clippy::type_complexity)]
         let rows: Vec<(
             i64,

@@ -28,12 +28,12 @@ use std::time::Duration;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
-pub use alarms::{AlarmEventRow, AlarmFilter, AlarmRow, AlarmState, AlarmTransition, AlertNotice};
+pub use alarms::{AlarmEventRow, AlarmFilter, AlarmRow, AlarmStatus, AlarmTransition, AlertNotice};
 pub use codec::{SIGNALS_FORMAT, decode_signals, encode_signals};
-pub use misc::{Calibration, CalibrationMeta, Checkpoint, IndicatorSnapshot, StoredTruth};
+pub use misc::{CalibrationMeta, CalibrationRow, Checkpoint, IndicatorSnapshotRow};
 pub use outbox::{Delivery, NewOutbox, OutboxRow, OutboxStats};
 pub use vehicles::{
-    BatchCounts, Cursor, DayCount, IngestBatch, InsertCounts, Page, StoredVehicle, VehicleQuery,
+    BatchCounts, Cursor, DayCount, IngestBatch, InsertCounts, Page, VehicleQuery, VehicleRow,
 };
 
 /// Errors of the store room.

@@ -47,7 +47,7 @@ pub struct BatchCounts {
 
 /// A stored vehicle: its row id and the record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StoredVehicle {
+pub struct VehicleRow {
     pub id: i64,
     #[serde(flatten)]
     pub record: VehicleRecord,
@@ -118,8 +118,9 @@ const VEHICLE_COLUMNS: &str = "id, time_ns, lane, speed_mps, spacings_m, class, 
      acc_regularisation, free_vibration_hz, flags, truth_id";
 const VEHICLE_BINDS: usize = 20;
 
+/// A vehicle as SQLite holds it (JSON arrays as text, flags as an integer).
 #[derive(FromRow)]
-struct VehicleRow {
+struct VehicleSql {
     id: i64,
     time_ns: i64,
     lane: i64,
@@ -142,8 +143,8 @@ struct VehicleRow {
     truth_id: Option<i64>,
 }
 
-impl VehicleRow {
-    fn into_stored(self) -> Result<StoredVehicle, StoreError> {
+impl VehicleSql {
+    fn into_row(self) -> Result<VehicleRow, StoreError> {
         let acceleration = match self.acc_axle_loads_n {
             Some(loads) => Some(WeighResult {
                 axle_loads_n: floats_from_json(&loads)?,
@@ -154,7 +155,7 @@ impl VehicleRow {
             }),
             None => None,
         };
-        Ok(StoredVehicle {
+        Ok(VehicleRow {
             id: self.id,
             record: VehicleRecord {
                 time_ns: self.time_ns,
@@ -365,7 +366,7 @@ impl Store {
     }
 
     /// Vehicles matching `q`, ordered by (time_ns, lane), one page at a time.
-    pub async fn list_vehicles(&self, q: &VehicleQuery) -> Result<Page<StoredVehicle>, StoreError> {
+    pub async fn list_vehicles(&self, q: &VehicleQuery) -> Result<Page<VehicleRow>, StoreError> {
         let limit = match q.limit {
             0 => 100,
             n => n.min(1000),
@@ -408,12 +409,12 @@ impl Store {
         });
         // One extra row tells whether there is a next page.
         qb.push_bind(limit + 1);
-        let mut rows: Vec<VehicleRow> = qb.build_query_as().fetch_all(&self.pool).await?;
+        let mut rows: Vec<VehicleSql> = qb.build_query_as().fetch_all(&self.pool).await?;
         let more = rows.len() as i64 > limit;
         rows.truncate(limit as usize);
         let items = rows
             .into_iter()
-            .map(VehicleRow::into_stored)
+            .map(VehicleSql::into_row)
             .collect::<Result<Vec<_>, _>>()?;
         let next = if more {
             items.last().map(|v| Cursor {
@@ -430,8 +431,8 @@ impl Store {
     pub async fn vehicle(
         &self,
         id: i64,
-    ) -> Result<Option<(StoredVehicle, Option<EventSignals>)>, StoreError> {
-        let row: Option<VehicleRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+    ) -> Result<Option<(VehicleRow, Option<EventSignals>)>, StoreError> {
+        let row: Option<VehicleSql> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "SELECT {VEHICLE_COLUMNS} FROM vehicles WHERE id = ?"
         )))
         .bind(id)
@@ -450,7 +451,7 @@ impl Store {
             Some((_, data)) => Some(codec::decode_signals(&data)?),
             None => None,
         };
-        Ok(Some((row.into_stored()?, signals)))
+        Ok(Some((row.into_row()?, signals)))
     }
 
     /// One vehicle by its natural key.

@@ -9,7 +9,7 @@ use crate::alert::ReceiverMetrics;
 use crate::api::error::ApiError;
 use crate::api::extract::{ApiBody, ApiPath, ApiQuery, Authorized};
 use crate::api::routes::vehicles::check_limit;
-use crate::api::state::{AppState, Command};
+use crate::api::state::{AppState, ControlCommand};
 use crate::store::{AlarmEventRow, AlarmFilter, AlarmRow, Delivery};
 
 #[derive(Debug, Deserialize)]
@@ -120,7 +120,7 @@ pub async fn ack(
         )));
     }
     let row = st
-        .ask("acknowledge alarm", |reply| Command::Acknowledge {
+        .ask("acknowledge alarm", |reply| ControlCommand::Acknowledge {
             alarm_id: id,
             by,
             reply,

@@ -9,12 +9,12 @@ use serde_json::json;
 
 use crate::api::error::ApiError;
 use crate::api::extract::{ApiBody, ApiPath, ApiQuery, Authorized};
-use crate::api::state::{AppState, Command};
-use crate::store::{Calibration as StoredCalibration, CalibrationMeta};
+use crate::api::state::{AppState, ControlCommand};
+use crate::store::{CalibrationMeta, CalibrationRow};
 use crate::wim::calibrate::Calibration;
 
 /// `GET /api/v1/calibration`
-pub async fn active(State(st): State<AppState>) -> Result<Json<StoredCalibration>, ApiError> {
+pub async fn active(State(st): State<AppState>) -> Result<Json<CalibrationRow>, ApiError> {
     st.store
         .active_calibration()
         .await?
@@ -30,7 +30,7 @@ pub async fn active(State(st): State<AppState>) -> Result<Json<StoredCalibration
 #[derive(Debug, Serialize)]
 pub struct CalibrationList {
     /// Newest first, without their data.
-    pub items: Vec<StoredCalibration>,
+    pub items: Vec<CalibrationRow>,
 }
 
 /// `GET /api/v1/calibrations`
@@ -44,7 +44,7 @@ pub async fn list(State(st): State<AppState>) -> Result<Json<CalibrationList>, A
 pub async fn one(
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-) -> Result<Json<StoredCalibration>, ApiError> {
+) -> Result<Json<CalibrationRow>, ApiError> {
     st.store
         .calibration(id)
         .await?
@@ -134,7 +134,7 @@ pub async fn upload(
     let id = st.store.insert_calibration(&meta, &data, false).await?;
     tracing::info!(id, %label, "calibration stored");
     if p.activate {
-        st.ask("activate calibration", |reply| Command::ActivateCalibration { id, reply })
+        st.ask("activate calibration", |reply| ControlCommand::ActivateCalibration { id, reply })
             .await
             .map_err(|e| match e {
                 ApiError::Unavailable(m) => ApiError::Unavailable(format!(
@@ -170,7 +170,7 @@ pub async fn activate(
         return Err(ApiError::NotFound(format!("no calibration with id {id}")));
     }
     st.ask("activate calibration", |reply| {
-        Command::ActivateCalibration { id, reply }
+        ControlCommand::ActivateCalibration { id, reply }
     })
     .await?;
     Ok(Json(Activated { id, active: true }))

@@ -58,7 +58,7 @@ pub struct BinSeries {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Series {
+pub struct ChartSeries {
     pub statistic: Option<Statistic>,
     /// Unit of the means and stds (`N` or `Hz`).
     pub unit: String,
@@ -81,7 +81,7 @@ fn defined(s: &Summary) -> (Option<f64>, Option<f64>) {
 pub async fn series(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<SeriesParams>,
-) -> Result<Json<Series>, ApiError> {
+) -> Result<Json<ChartSeries>, ApiError> {
     let (from, to) = time_range(p.from.as_deref(), p.to.as_deref())?;
     let limit = check_limit(p.limit, 2_000, 10_000)?;
     let from = match from {
@@ -95,7 +95,7 @@ pub async fn series(
         .store
         .snapshot_history(from, to.unwrap_or(i64::MAX), limit)
         .await?;
-    let mut out = Series {
+    let mut out = ChartSeries {
         statistic: p.statistic,
         unit: p
             .statistic

@@ -12,7 +12,7 @@ use crate::api::routes::vehicles::{RangeParams, check_limit};
 use crate::api::state::AppState;
 use crate::config::monitor::Statistic;
 use crate::monitor::{BinIndicators, IndicatorSnapshot, Phase, Summary, TemperatureRegression};
-use crate::store::IndicatorSnapshot as StoredSnapshot;
+use crate::store::IndicatorSnapshotRow;
 
 /// The current snapshot: live, else the newest stored, else 404.
 async fn current(st: &AppState) -> Result<IndicatorSnapshot, ApiError> {
@@ -37,7 +37,7 @@ pub async fn snapshot(State(st): State<AppState>) -> Result<Json<IndicatorSnapsh
 
 #[derive(Debug, Serialize)]
 pub struct History {
-    pub items: Vec<StoredSnapshot>,
+    pub items: Vec<IndicatorSnapshotRow>,
 }
 
 /// `GET /api/v1/indicators/history`

@@ -14,7 +14,7 @@ use crate::api::error::ApiError;
 use crate::api::extract::{ApiPath, ApiQuery, time_range};
 use crate::api::state::AppState;
 use crate::model::{EventSignals, RejectedEvent};
-use crate::store::{Cursor, DayCount, StoredVehicle, VehicleQuery};
+use crate::store::{Cursor, DayCount, VehicleQuery, VehicleRow};
 
 /// Largest page a client may ask for.
 pub const MAX_LIMIT: u32 = 1000;
@@ -104,13 +104,13 @@ pub fn check_limit(limit: Option<u32>, default: u32, max: u32) -> Result<u32, Ap
 #[derive(Debug, Serialize)]
 pub struct VehicleView {
     #[serde(flatten)]
-    pub vehicle: StoredVehicle,
+    pub vehicle: VehicleRow,
     pub axle_count: usize,
     pub flag_names: Vec<&'static str>,
 }
 
-impl From<StoredVehicle> for VehicleView {
-    fn from(vehicle: StoredVehicle) -> Self {
+impl From<VehicleRow> for VehicleView {
+    fn from(vehicle: VehicleRow) -> Self {
         Self {
             axle_count: vehicle.record.axle_count(),
             flag_names: vehicle.record.flags.names(),
@@ -192,7 +192,7 @@ fn text(out: &mut String, s: &str) {
 
 /// Renders vehicles as CSV (RFC 4180, `\r\n` line ends, arrays as `;`-separated lists, NaN as an
 /// empty field).
-pub fn to_csv(items: &[StoredVehicle]) -> String {
+pub fn to_csv(items: &[VehicleRow]) -> String {
     let mut out = String::with_capacity(200 * (items.len() + 1));
     out.push_str(CSV_HEADER);
     out.push_str("\r\n");

@@ -2,8 +2,8 @@
 
 use super::quantity::{Dimension, Quantity};
 use super::{
-    Bridge, Channel, ChannelKind, ChannelRole, Direction, Lane, SimulatorConfig, Site,
-    TemperatureSensor,
+    Bridge, Channel, ChannelKind, ChannelRole, Lane, SimulatorConfig, Site, TemperatureSensor,
+    TravelDirection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +81,7 @@ pub struct LaneSection {
     #[serde(default)]
     pub name: Option<String>,
     pub y: Quantity,
-    pub direction: Direction,
+    pub direction: TravelDirection,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -373,7 +373,7 @@ impl SiteFile {
                 );
             }
             fad.sort_by(|a, b| a.x_m.total_cmp(&b.x_m));
-            if l.direction == Direction::Decreasing {
+            if l.direction == TravelDirection::Decreasing {
                 fad.reverse();
             }
             if fad.len() == 2 && (fad[0].x_m - fad[1].x_m).abs() < 0.1 {

@@ -63,7 +63,7 @@ pub enum ChannelRole {
 /// Travel direction of a lane along the bridge axis x.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Direction {
+pub enum TravelDirection {
     /// Vehicles enter at x = 0 and leave at x = L.
     Increasing,
     /// Vehicles enter at x = L and leave at x = 0.
@@ -120,7 +120,7 @@ pub struct Lane {
     pub name: String,
     /// Transverse position of the lane centreline from the deck edge, m.
     pub y_m: f64,
-    pub direction: Direction,
+    pub direction: TravelDirection,
     /// Channels of this lane used for weighing (in site order).
     pub weighing_channels: Vec<u16>,
     /// The lane's two FAD channels, upstream first in the travel direction.

@@ -229,7 +229,7 @@ impl IndicatorKind {
 /// Which side of the threshold is bad.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Direction {
+pub enum BreachSide {
     /// Fire when the value rises to the threshold or above.
     #[default]
     Above,
@@ -266,7 +266,7 @@ pub struct AlarmRule {
     #[serde(default)]
     pub clear_threshold: Option<f64>,
     #[serde(default)]
-    pub direction: Direction,
+    pub direction: BreachSide,
     /// Vehicles needed in the current window (each bin, for the slope) before the rule evaluates.
     #[serde(default = "default_min_samples")]
     pub min_samples: usize,
@@ -383,7 +383,7 @@ pub fn default_rules() -> Vec<AlarmRule> {
             IndicatorKind::StdRatio,
             1.15,
             1.07,
-            Direction::Above,
+            BreachSide::Above,
         ),
         base(
             "steer_axle_std_ratio",
@@ -391,7 +391,7 @@ pub fn default_rules() -> Vec<AlarmRule> {
             IndicatorKind::StdRatio,
             1.15,
             1.07,
-            Direction::Above,
+            BreachSide::Above,
         ),
         base(
             "first_frequency_drop",
@@ -399,7 +399,7 @@ pub fn default_rules() -> Vec<AlarmRule> {
             IndicatorKind::FrequencyShift,
             -0.01,
             -0.005,
-            Direction::Below,
+            BreachSide::Below,
         ),
     ]
 }
@@ -502,8 +502,8 @@ impl MonitorConfig {
                 out.push(format!("{p}.threshold and clear_threshold must be finite"));
             }
             let wrong_side = match r.direction {
-                Direction::Above => r.clear() > r.threshold,
-                Direction::Below => r.clear() < r.threshold,
+                BreachSide::Above => r.clear() > r.threshold,
+                BreachSide::Below => r.clear() < r.threshold,
             };
             if wrong_side {
                 out.push(format!(

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::monitor::{AlarmRule, Direction, IndicatorKind, Statistic};
+use crate::config::monitor::{AlarmRule, BreachSide, IndicatorKind, Statistic};
 use crate::model::NS_PER_S;
 
 /// The state of one alarm instance.
@@ -107,10 +107,10 @@ pub struct Evaluation {
     pub at_ns: i64,
 }
 
-fn beyond(v: f64, thr: f64, d: Direction) -> bool {
+fn beyond(v: f64, thr: f64, d: BreachSide) -> bool {
     match d {
-        Direction::Above => v >= thr,
-        Direction::Below => v <= thr,
+        BreachSide::Above => v >= thr,
+        BreachSide::Below => v <= thr,
     }
 }
 
@@ -197,8 +197,8 @@ fn event(rule: &AlarmRule, inst: &AlarmInstance, value: f64, at_ns: i64) -> Alar
     labels.insert("severity".into(), rule.severity.clone());
     let mut annotations = rule.annotations.clone();
     let side = match rule.direction {
-        Direction::Above => "≥",
-        Direction::Below => "≤",
+        BreachSide::Above => "≥",
+        BreachSide::Below => "≤",
     };
     annotations.entry("summary".into()).or_insert_with(|| {
         format!(
@@ -242,7 +242,7 @@ mod tests {
             bin: Some(2),
             threshold: 1.2,
             clear_threshold: Some(1.1),
-            direction: Direction::Above,
+            direction: BreachSide::Above,
             min_samples: 10,
             persistence: 3,
             persistence_s: None,

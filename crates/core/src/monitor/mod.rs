@@ -602,8 +602,8 @@ impl Monitor {
                         (
                             ind.std_ratio,
                             p_increase.map(|p| match rule.direction {
-                                crate::config::monitor::Direction::Above => p,
-                                crate::config::monitor::Direction::Below => 1.0 - p,
+                                crate::config::monitor::BreachSide::Above => p,
+                                crate::config::monitor::BreachSide::Below => 1.0 - p,
                             }),
                         )
                     }

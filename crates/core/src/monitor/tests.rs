@@ -6,7 +6,7 @@ use rand_distr::{Distribution, Normal};
 
 use super::population::tests::record;
 use super::*;
-use crate::config::monitor::{AlarmRule, Direction, IndicatorKind};
+use crate::config::monitor::{AlarmRule, BreachSide, IndicatorKind};
 
 /// Synthetic traffic: temperatures uniform in 5–40 °C, steer axle N(60 kN, 3 kN), acceleration
 /// GVW N(160 kN, 8 kN·acc_std_factor), strain GVW N(160 kN, 4 kN), f1 N(32.9 Hz·f_factor,
@@ -273,7 +273,7 @@ fn restore_mid_run_gives_the_same_snapshots_and_alarms() {
         bin: None,
         threshold: 0.05,
         clear_threshold: None,
-        direction: Direction::Above,
+        direction: BreachSide::Above,
         min_samples: 10,
         persistence: 1,
         persistence_s: None,
@@ -390,7 +390,7 @@ fn monitor_section_parses_from_toml_with_defaults() {
     assert_eq!(c.window_vehicles, 250);
     assert_eq!(c.bins.count(), 6);
     assert_eq!(c.alarms.len(), 1);
-    assert_eq!(c.alarms[0].direction, Direction::Above);
+    assert_eq!(c.alarms[0].direction, BreachSide::Above);
     assert_eq!(c.statistics.len(), 4, "unset fields keep their defaults");
     let m = Monitor::new(c).unwrap();
     assert_eq!(

@@ -9,6 +9,7 @@ use crate::config::Site;
 use crate::config::simulator::{DamageKind, DamageScenario};
 use crate::harness::{self, Signals, match_truth};
 use crate::model::{NS_PER_S, SourceItem, VehicleRecord, VehicleTruth};
+use crate::signal::stats::rel_pct;
 use crate::study::{Progress, StudyError};
 use crate::vbi::damage::DamageSchedule;
 use crate::wim::Calibration;
@@ -128,10 +129,6 @@ impl ChainRun {
     }
 }
 
-fn rel_pct(measured: f64, truth: f64) -> f64 {
-    100.0 * (measured - truth) / truth
-}
-
 /// Simulate `truths` (arrival order, each in a known lane) with sensor noise seeded by `seed`
 /// under `damage`, weigh the blocks with `calibration`, and match records to truths by lane and
 /// time (`harness::match_truth`, ±0.2 s). One progress unit per vehicle simulated.
@@ -218,32 +215,17 @@ pub fn mean_std(x: &[f64]) -> (f64, f64) {
     (m, v.sqrt())
 }
 
-/// Least-squares line y = intercept + slope·x and its R².
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LineFit {
-    pub slope: f64,
-    pub intercept: f64,
-    pub r2: f64,
-}
+pub use crate::monitor::stats::LineFit;
 
-/// The least-squares line through `(x, y)` (NaN fields for fewer than two distinct x).
+/// The least-squares line through `(x, y)` ([`crate::monitor::stats::fit_line`]); NaN fields for
+/// fewer than two distinct x, so a study reports NaN rather than failing.
 pub fn line_fit(points: &[(f64, f64)]) -> LineFit {
-    let n = points.len() as f64;
-    let mx = points.iter().map(|p| p.0).sum::<f64>() / n;
-    let my = points.iter().map(|p| p.1).sum::<f64>() / n;
-    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    let syy: f64 = points.iter().map(|p| (p.1 - my).powi(2)).sum();
-    let slope = sxy / sxx;
-    LineFit {
-        slope,
-        intercept: my - slope * mx,
-        r2: if syy > 0.0 {
-            sxy * sxy / (sxx * syy)
-        } else {
-            1.0
-        },
-    }
+    crate::monitor::stats::fit_line(points).unwrap_or(LineFit {
+        slope: f64::NAN,
+        intercept: f64::NAN,
+        r_squared: f64::NAN,
+        n: points.len(),
+    })
 }
 
 #[cfg(test)]
@@ -256,10 +238,10 @@ mod tests {
     fn line_fit_and_moments_match_hand_calculation() {
         let f = line_fit(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0)]);
         assert!((f.slope - 2.0).abs() < 1e-12 && (f.intercept - 1.0).abs() < 1e-12);
-        assert!((f.r2 - 1.0).abs() < 1e-12);
+        assert!((f.r_squared - 1.0).abs() < 1e-12);
         let f = line_fit(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0), (3.0, 6.0)]);
         assert!((f.slope - 1.7).abs() < 1e-12 && (f.intercept - 1.2).abs() < 1e-12);
-        assert!(f.r2 < 1.0 && f.r2 > 0.95);
+        assert!(f.r_squared < 1.0 && f.r_squared > 0.95);
         // 2, 4, 4, 4, 5, 5, 7, 9: mean 5, sample variance 32/7.
         let (m, s) = mean_std(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
         assert!((m - 5.0).abs() < 1e-12 && (s - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);

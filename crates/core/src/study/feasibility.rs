@@ -197,19 +197,19 @@ pub fn run(
         let f = line_fit(&pts);
         fits.push(f);
         rep.number(&format!("{key}_slope"), f.slope);
-        rep.number(&format!("{key}_r2"), f.r2);
+        rep.number(&format!("{key}_r2"), f.r_squared);
         rep.number(&format!("{key}_peak_5t_mps2"), pk[0]);
         rep.number(&format!("{key}_peak_30t_mps2"), pk[pk.len() - 1]);
         table.push_str(&format!(
             "| {label} | {:.3} | {:.2} | {:.4} | {:.4} |\n",
             f.slope,
-            100.0 * f.r2,
+            100.0 * f.r_squared,
             pk[0],
             pk[pk.len() - 1]
         ));
         fig = fig
             .with(Series::new(
-                format!("{label}: slope {:.3}, R² {:.3}", f.slope, f.r2),
+                format!("{label}: slope {:.3}, R² {:.3}", f.slope, f.r_squared),
                 SeriesStyle::Points,
                 pts,
             ))
@@ -245,7 +245,7 @@ pub fn run(
                 .join(", "),
             fits.iter()
                 .zip(&profs)
-                .map(|(f, p)| format!("{} {:.1} %", p.1, 100.0 * f.r2))
+                .map(|(f, p)| format!("{} {:.1} %", p.1, 100.0 * f.r_squared))
                 .collect::<Vec<_>>()
                 .join(", "),
             SPEED_MPS * 3.6,

@@ -154,9 +154,9 @@ pub fn run(
         .map_or(f64::NAN, |l| 100.0 * (l.f_mean_hz / base.f_mean_hz - 1.0));
 
     rep.number("acc_std_slope_pct_per_3pct", 3.0 * std_fit.slope);
-    rep.number("acc_std_r2", std_fit.r2);
+    rep.number("acc_std_r2", std_fit.r_squared);
     rep.number("acc_std_slope_0_5_pct_per_3pct", 3.0 * std_fit_low.slope);
-    rep.number("acc_std_r2_0_5", std_fit_low.r2);
+    rep.number("acc_std_r2_0_5", std_fit_low.r_squared);
     rep.number(
         "acc_cov_change_at_10pct",
         100.0
@@ -166,10 +166,10 @@ pub fn run(
                 - 1.0),
     );
     rep.number("acc_mean_slope_pct_per_3pct", 3.0 * mean_fit.slope);
-    rep.number("acc_mean_r2", mean_fit.r2);
+    rep.number("acc_mean_r2", mean_fit.r_squared);
     rep.number("strain_std_slope_pct_per_3pct", 3.0 * strain_fit.slope);
     rep.number("frequency_slope_pct_per_3pct", 3.0 * f_fit.slope);
-    rep.number("frequency_r2", f_fit.r2);
+    rep.number("frequency_r2", f_fit.r_squared);
     rep.number("frequency_change_at_3pct", at3);
     rep.number(
         "frequency_theory_change_at_3pct",
@@ -220,14 +220,14 @@ pub fn run(
              form √(1 − d) = {:+.2} %; largest deviation from √(1 − d) over all levels \
              {f_dev:.2} pp. Healthy f₁ {:.3} Hz.\n",
             3.0 * std_fit.slope,
-            100.0 * std_fit.r2,
+            100.0 * std_fit.r_squared,
             3.0 * std_fit_low.slope,
-            100.0 * std_fit_low.r2,
+            100.0 * std_fit_low.r_squared,
             3.0 * mean_fit.slope,
-            100.0 * mean_fit.r2,
+            100.0 * mean_fit.r_squared,
             3.0 * strain_fit.slope,
             3.0 * f_fit.slope,
-            100.0 * f_fit.r2,
+            100.0 * f_fit.r_squared,
             100.0 * (0.97f64.sqrt() - 1.0),
             base.f_mean_hz,
         ),
@@ -263,7 +263,7 @@ pub fn run(
             std_rel.clone(),
         ))
         .with(Series::new(
-            format!("fit, R² {:.3}", std_fit.r2),
+            format!("fit, R² {:.3}", std_fit.r_squared),
             SeriesStyle::Line,
             fit_line(std_fit),
         ))
@@ -300,7 +300,7 @@ pub fn run(
         )
         .with(Series::new("records (FFT)", SeriesStyle::Points, f_rel))
         .with(Series::new(
-            format!("fit, R² {:.3}", f_fit.r2),
+            format!("fit, R² {:.3}", f_fit.r_squared),
             SeriesStyle::Line,
             fit_line(f_fit),
         ))

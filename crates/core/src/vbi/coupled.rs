@@ -18,7 +18,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::config::simulator::{IntegrationConfig, IntegrationScheme};
-use crate::config::{Direction, Lane};
+use crate::config::{Lane, TravelDirection};
 use crate::vbi::VbiError;
 use crate::vbi::beam::{Beam, SparseRow};
 use crate::vbi::road::RoadProfile;
@@ -350,7 +350,7 @@ pub struct CoupledSystem {
     /// Modes 0..n_dyn are integrated; the rest are quasi-static.
     n_dyn: usize,
     lanes: Vec<LaneState>,
-    directions: Vec<Direction>,
+    directions: Vec<TravelDirection>,
     roads: Vec<RoadProfile>,
     length_m: f64,
     pub vehicles: Vec<RoadVehicle>,
@@ -498,8 +498,8 @@ impl CoupledSystem {
     /// Bridge coordinate of lane position `x_lane`.
     fn to_bridge(&self, lane: usize, x_lane: f64) -> f64 {
         match self.directions[lane] {
-            Direction::Increasing => x_lane,
-            Direction::Decreasing => self.length_m - x_lane,
+            TravelDirection::Increasing => x_lane,
+            TravelDirection::Decreasing => self.length_m - x_lane,
         }
     }
 
@@ -678,8 +678,8 @@ impl CoupledSystem {
                         p0: a.static_load_n + a.tyre_stiffness_n_per_m * r,
                     });
                     let xb = match self.directions[v.lane] {
-                        Direction::Increasing => x,
-                        Direction::Decreasing => l_br - x,
+                        TravelDirection::Increasing => x,
+                        TravelDirection::Decreasing => l_br - x,
                     };
                     let row = self.modes.beam.displacement_row(xb);
                     let start = self.brows.len();
@@ -1053,7 +1053,7 @@ mod tests {
             id: 1,
             name: "l".into(),
             y_m: 0.15,
-            direction: Direction::Increasing,
+            direction: TravelDirection::Increasing,
             weighing_channels: vec![],
             fad_channels: [0, 0],
         };

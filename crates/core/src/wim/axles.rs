@@ -46,7 +46,7 @@ pub struct AxleParams {
 
 /// A qualified maximum: fractional position and height.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Peak {
+pub struct AxlePeak {
     pub pos: f64,
     pub height: f64,
 }
@@ -119,7 +119,7 @@ pub fn filtered_difference(fad1: &[f64], fad2: &[f64], beta: f64, p: &AxleParams
 
 /// Qualified maxima above `level` (`signal::peaks` with a drop of `(1 − dip)·level` on both
 /// sides), thinned so that no two are closer than `min_sep` samples (the higher one stays).
-pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Peak> {
+pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<AxlePeak> {
     // Maxima below 0.95 × the level are skipped before `signal::peaks` walks their flanks (a
     // parabola's vertex lifts a sample by at most a few per cent; the level is applied to the
     // vertex below). Noise maxima are most of the maxima, and their walks most of the cost.
@@ -131,9 +131,9 @@ pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Pea
     };
     let found = signal_peaks(x, PeakParams::new(((1.0 - dip) * level).max(0.0), fraction))
         .unwrap_or_default();
-    let mut out: Vec<Peak> = Vec::new();
+    let mut out: Vec<AxlePeak> = Vec::new();
     for p in found.into_iter().filter(|p| p.value > level) {
-        let p = Peak {
+        let p = AxlePeak {
             pos: p.position,
             height: p.value,
         };
@@ -217,7 +217,7 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
     let g_floor = p.k_sigma * sigma(&g[0][..g_idle]).max(sigma(&g[1][..g_idle]));
     let g_top = g[0].iter().chain(g[1]).copied().fold(0.0, f64::max);
     let g_level = (p.light_ratio * g_top).max(g_floor);
-    let candidates = |f: &[f64], gs: &[f64], heavy: &[Peak]| -> Vec<Peak> {
+    let candidates = |f: &[f64], gs: &[f64], heavy: &[AxlePeak]| -> Vec<AxlePeak> {
         let mut c = qualified_peaks(f, level, min_sep, p.dip);
         if g_ok {
             let at = |x: f64| gs.get(x.round().max(0.0) as usize).copied().unwrap_or(0.0);
@@ -227,7 +227,7 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
             });
             for b in qualified_peaks(gs, g_level, min_sep, p.dip) {
                 if c.iter().all(|a| (a.pos - b.pos).abs() >= 0.5 * min_sep) {
-                    c.push(Peak {
+                    c.push(AxlePeak {
                         pos: b.pos,
                         height: b.height * level / g_level.max(1e-300),
                     });

@@ -24,6 +24,7 @@ use super::WimError;
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use crate::config::Site;
 use crate::model::{EventSignals, NS_PER_S, VehicleRecord, VehicleTruth};
+use crate::signal::stats::median;
 use nalgebra::{DMatrix, DVector};
 
 pub use super::calibration::{
@@ -213,17 +214,6 @@ pub fn calibrate_line(
     }
 }
 
-/// Median of a non-empty list.
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Known trucks of `lane` whose detected axle count is the truth's (the others are left out).
 fn usable(lane: u8, record: &VehicleRecord, truth: &VehicleTruth) -> bool {
     record.lane == lane && record.axle_count() == truth.axle_loads_n.len()
@@ -274,7 +264,7 @@ pub fn speed_calibration(
             trucks: ratios.len(),
             temperature_range_c: [f64::NAN; 2],
             speed_range_mps: [f64::NAN; 2],
-            fad_distance_m: Some(geometric * median(ratios)),
+            fad_distance_m: Some(geometric * median(&ratios)),
             acceleration_bands: Vec::new(),
         });
     }

@@ -34,7 +34,7 @@ pub enum TestPlan {
 
 /// Environmental conditions of the test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Environment {
+pub enum EnvironmentalConditions {
     /// I: environmental repeatability (hours).
     I,
     /// II: limited environmental reproducibility (days).
@@ -123,7 +123,7 @@ pub struct CriterionResult {
 }
 
 /// Required confidence level π₀ for `n` vehicles under `plan` and `env`.
-pub fn pi0(n: usize, plan: TestPlan, env: Environment) -> Result<f64, WimError> {
+pub fn pi0(n: usize, plan: TestPlan, env: EnvironmentalConditions) -> Result<f64, WimError> {
     if n < 2 {
         return Err(WimError::Cost323(format!(
             "needs at least 2 values, got {n}"
@@ -136,9 +136,9 @@ pub fn pi0(n: usize, plan: TestPlan, env: Environment) -> Result<f64, WimError> 
         TestPlan::RR2 => 2.0,
     };
     let k = match env {
-        Environment::I => 1.0,
-        Environment::II => 1.05,
-        Environment::III => 1.1,
+        EnvironmentalConditions::I => 1.0,
+        EnvironmentalConditions::II => 1.05,
+        EnvironmentalConditions::III => 1.1,
     };
     let nu = (n - 1) as f64;
     Ok(2.0 * normal_cdf(u / k - student_t_quantile(0.975, nu) / (n as f64).sqrt()) - 1.0)
@@ -159,7 +159,7 @@ pub fn classify(
     criterion: Criterion,
     errors_pct: &[f64],
     plan: TestPlan,
-    env: Environment,
+    env: EnvironmentalConditions,
 ) -> Result<CriterionResult, WimError> {
     let stats = ErrorStats::of(errors_pct).ok_or_else(|| {
         WimError::Cost323(format!("{criterion:?}: needs at least 2 finite errors"))
@@ -215,10 +215,14 @@ mod tests {
     #[test]
     fn pi0_hand_values() {
         // r1, environment I, n = 10: 2Φ(2.675 − 2.262157/√10) − 1 = 2Φ(1.959645) − 1 = 0.94996.
-        assert!((pi0(10, TestPlan::R1, Environment::I).unwrap() - 0.949_96).abs() < 5e-5);
+        assert!(
+            (pi0(10, TestPlan::R1, EnvironmentalConditions::I).unwrap() - 0.949_96).abs() < 5e-5
+        );
         // RR2, environment III, n = 30: 2Φ(2/1.1 − 2.045230/√30) − 1 = 2Φ(1.444766) − 1 = 0.85147.
-        assert!((pi0(30, TestPlan::RR2, Environment::III).unwrap() - 0.851_47).abs() < 5e-5);
-        assert!(pi0(1, TestPlan::R1, Environment::I).is_err());
+        assert!(
+            (pi0(30, TestPlan::RR2, EnvironmentalConditions::III).unwrap() - 0.851_47).abs() < 5e-5
+        );
+        assert!(pi0(1, TestPlan::R1, EnvironmentalConditions::I).is_err());
     }
 
     #[test]
@@ -251,7 +255,7 @@ mod tests {
             Criterion::GrossWeight,
             &errors,
             TestPlan::RR2,
-            Environment::I,
+            EnvironmentalConditions::I,
         )
         .unwrap();
         assert_eq!(r.class.as_deref(), Some("A(5)"));
@@ -265,7 +269,13 @@ mod tests {
         assert!((pi(&st, r.delta_min_pct) - r.pi0).abs() < 1e-9);
         // A spread of 6 % fails A(5) and B+(7) on gross weight.
         let wide: Vec<f64> = errors.iter().map(|e| 4.0 * (e - 0.5)).collect();
-        let r = classify(Criterion::GrossWeight, &wide, TestPlan::RR2, Environment::I).unwrap();
+        let r = classify(
+            Criterion::GrossWeight,
+            &wide,
+            TestPlan::RR2,
+            EnvironmentalConditions::I,
+        )
+        .unwrap();
         assert!(
             !matches!(r.class.as_deref(), Some("A(5)") | Some("B+(7)")),
             "{:?}",

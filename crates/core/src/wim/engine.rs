@@ -28,9 +28,7 @@ use super::weigh::{self, LayoutParams, MosesParams, StrainSetup, StrainWeighing}
 use super::{Reject, WimError};
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
 use crate::model::RejectReason;
-use crate::model::{
-    Block, EventSignals, RejectedEvent, VehicleRecord, WarningFlags, WeighResult,
-};
+use crate::model::{Block, EventSignals, RejectedEvent, VehicleRecord, WarningFlags, WeighResult};
 use crate::signal::savgol::SavitzkyGolay;
 
 /// What the engine emits.

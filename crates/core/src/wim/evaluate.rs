@@ -26,8 +26,11 @@
 //! figure instead). Groups come from the truth's class code, not from the engine's grouping.
 //! Pure: no I/O; [`EvaluationReport`] serialises with serde and prints as text.
 
-use super::cost323::{self, Criterion, CriterionResult, Environment, ErrorStats, TestPlan};
+use super::cost323::{
+    self, Criterion, CriterionResult, EnvironmentalConditions, ErrorStats, TestPlan,
+};
 use crate::model::{NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth};
+use crate::signal::stats::rel_pct;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -77,7 +80,7 @@ pub struct EvaluateOptions {
     /// COST 323 test plan (traffic flow: RR2).
     pub plan: TestPlan,
     /// COST 323 environment (a few hours: I).
-    pub environment: Environment,
+    pub environment: EnvironmentalConditions,
     /// Speed counts as right within this relative error (issue 3: 1 %).
     pub speed_tolerance: f64,
     /// Spacings count as right when every one is within this relative error (issue 3: 2 %).
@@ -92,7 +95,7 @@ impl Default for EvaluateOptions {
         Self {
             match_tolerance_ns: MATCH_TOLERANCE_NS,
             plan: TestPlan::RR2,
-            environment: Environment::I,
+            environment: EnvironmentalConditions::I,
             speed_tolerance: 0.01,
             spacing_tolerance: 0.02,
             truth_until_ns: None,
@@ -174,11 +177,6 @@ pub struct FrequencyStats {
     pub of: usize,
     pub mean_hz: f64,
     pub std_hz: f64,
-}
-
-/// Relative error in percent.
-fn rel_pct(measured: f64, truth: f64) -> f64 {
-    100.0 * (measured - truth) / truth
 }
 
 fn pct(a: usize, b: usize) -> f64 {

@@ -6,7 +6,7 @@
 //! travel coordinate `s` (0 where vehicles enter the bridge), so one code path serves both
 //! directions.
 
-use crate::config::{Direction, Site};
+use crate::config::{Site, TravelDirection};
 use serde::{Deserialize, Serialize};
 
 /// A sampled influence line: `ordinates[k]` is the response at `s = x0_m + k·dx_m` to a unit load
@@ -77,15 +77,15 @@ pub fn ss_moment(a: f64, x: f64, l: f64) -> f64 {
 }
 
 /// Position along the bridge axis of a lane coordinate.
-pub fn bridge_x(direction: Direction, length_m: f64, s: f64) -> f64 {
+pub fn bridge_x(direction: TravelDirection, length_m: f64, s: f64) -> f64 {
     match direction {
-        Direction::Increasing => s,
-        Direction::Decreasing => length_m - s,
+        TravelDirection::Increasing => s,
+        TravelDirection::Decreasing => length_m - s,
     }
 }
 
 /// Lane coordinate of a sensor at bridge position `x`.
-pub fn lane_s(direction: Direction, length_m: f64, x: f64) -> f64 {
+pub fn lane_s(direction: TravelDirection, length_m: f64, x: f64) -> f64 {
     bridge_x(direction, length_m, x)
 }
 
@@ -95,7 +95,7 @@ pub fn lane_s(direction: Direction, length_m: f64, x: f64) -> f64 {
 /// mean strain); calibration replaces it. Sampled every `dx_m` over the bridge.
 pub fn theoretical_strain(
     site: &Site,
-    direction: Direction,
+    direction: TravelDirection,
     channels: &[u16],
     dx_m: f64,
 ) -> InfluenceLine {

@@ -2,7 +2,7 @@
 //! calibration chain and the truth matching are the harness's (`crate::harness`, test-only use:
 //! the room itself does not depend on it).
 
-use super::cost323::{self, Criterion, Environment, TestPlan};
+use super::cost323::{self, Criterion, EnvironmentalConditions, TestPlan};
 use super::engine::{WimEngine, WimOutput};
 use super::testkit::{self, SynthParams};
 use super::{Calibration, calibrate};
@@ -158,7 +158,13 @@ fn calibrated_traffic_meets_the_accuracy_targets() {
     assert_eq!(ok_axles, 40);
     assert!(ok_speed >= 38, "{ok_speed}");
     assert!(ok_spacing >= 38, "{ok_spacing}");
-    let c = cost323::classify(Criterion::GrossWeight, &gvw, TestPlan::RR2, Environment::I).unwrap();
+    let c = cost323::classify(
+        Criterion::GrossWeight,
+        &gvw,
+        TestPlan::RR2,
+        EnvironmentalConditions::I,
+    )
+    .unwrap();
     assert_eq!(c.class.as_deref(), Some("A(5)"), "{c:?}");
 }
 
