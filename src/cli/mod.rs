@@ -16,6 +16,8 @@ pub mod study;
 pub const EXIT_CONFIG: u8 = 2;
 /// Exit code for a runtime failure.
 pub const EXIT_RUNTIME: u8 = 1;
+/// Exit code when another instance holds the database's lock (`store::lock`).
+pub const EXIT_LOCKED: u8 = 4;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -68,6 +70,8 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             if e.downcast_ref::<crate::config::ConfigError>().is_some() {
                 ExitCode::from(EXIT_CONFIG)
+            } else if e.downcast_ref::<crate::store::LockError>().is_some() {
+                ExitCode::from(EXIT_LOCKED)
             } else {
                 ExitCode::from(EXIT_RUNTIME)
             }
@@ -81,6 +85,11 @@ fn init_tracing() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        // Colour only for a person at a terminal: journald and log files get plain text.
+        .with_ansi(
+            std::io::IsTerminal::is_terminal(&std::io::stderr())
+                && std::env::var_os("NO_COLOR").is_none(),
+        )
         .try_init();
 }
 

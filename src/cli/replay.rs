@@ -69,6 +69,8 @@ pub(crate) async fn load_calibration(
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
     let site = Site::load(&args.config)?;
+    // One writer per database (store::lock): held until the replay returns.
+    let _lock = crate::store::DbLock::acquire(&args.db)?;
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     rt.block_on(async move {
         let store = Store::open(&args.db)

@@ -116,8 +116,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             site.daemon.token_env
         );
     }
+    // One instance per database: held until this function returns (store::lock).
+    let _lock = crate::store::DbLock::acquire(&site.daemon.database)?;
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     rt.block_on(async move {
+        // Before the slow setup: SIGHUP's default action would kill the daemon.
+        crate::daemon::reload::handle_sighup()?;
         crate::daemon::run::run(site, token, shutdown_signal()).await?;
         Ok(())
     })

@@ -17,8 +17,11 @@
 
 mod alarms;
 mod codec;
+pub mod lock;
 mod misc;
 mod outbox;
+mod resume;
+mod retention;
 mod vehicles;
 
 use std::path::{Path, PathBuf};
@@ -30,6 +33,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 
 pub use alarms::{AlarmEventRow, AlarmFilter, AlarmRow, AlarmState, AlarmTransition, AlertNotice};
 pub use codec::{SIGNALS_FORMAT, decode_signals, encode_signals};
+pub use lock::{DbLock, LockError};
 pub use misc::{Calibration, CalibrationMeta, Checkpoint, IndicatorSnapshot, StoredTruth};
 pub use outbox::{Delivery, NewOutbox, OutboxRow, OutboxStats};
 pub use vehicles::{
