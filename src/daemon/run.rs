@@ -74,6 +74,11 @@ pub async fn run(
 ) -> anyhow::Result<RunSummary> {
     let cfg = site.daemon.clone();
     let started_ns = crate::store::now_ns();
+    // Bind first: a busy port fails at once, not after the database and the calibration
+    // (the API serves once they are ready; `api::serve` logs "HTTP API listening").
+    let listener = tokio::net::TcpListener::bind(&cfg.listen)
+        .await
+        .with_context(|| format!("cannot listen on {}", cfg.listen))?;
     let store = Store::open(&cfg.database)
         .await
         .with_context(|| format!("opening the database {}", cfg.database))?;
@@ -105,6 +110,7 @@ pub async fn run(
     let resume = SimulatorResume {
         origin_unix_s,
         next_block_unix_s: resume_after_ns.map_or(origin_unix_s, |t| (t + block_ns) / NS_PER_S),
+        first_truth_id: store.next_truth_id().await?,
     };
     if let Some(t) = resume_after_ns {
         tracing::info!(after = %crate::model::rfc3339(t), "continuing after the checkpoint");
@@ -167,10 +173,6 @@ pub async fn run(
         commands: cmd_tx,
         dispatcher: dispatcher_handle,
     };
-    let listener = tokio::net::TcpListener::bind(&cfg.listen)
-        .await
-        .with_context(|| format!("cannot listen on {}", cfg.listen))?;
-    tracing::info!(address = %cfg.listen, "API listening (http://{}/api/v1/status)", cfg.listen);
     let mut api_stop = stop_rx.clone();
     let api_task = tokio::spawn(crate::api::serve(listener, state, async move {
         let _ = api_stop.wait_for(|s| *s).await;

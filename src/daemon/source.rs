@@ -74,6 +74,9 @@ pub struct SimulatorResume {
     pub origin_unix_s: i64,
     /// Start time of the next block to produce, s since epoch.
     pub next_block_unix_s: i64,
+    /// Added to the simulator's truth ids (which start at 0 in every run), so that ids stay
+    /// unique across restarts: one more than the largest stored (`Store::next_truth_id`).
+    pub first_truth_id: u64,
 }
 
 /// The simulator's site, seed and damage for a run that continues at `resume`: the simulation
@@ -150,7 +153,10 @@ fn run_simulator(
         Err(e) => return format!("simulator: {e}"),
     };
     let mut pacer = Pacer::new(speed);
-    for item in sim {
+    for mut item in sim {
+        if let SourceItem::Truth(t) = &mut item {
+            t.id += resume.first_truth_id;
+        }
         if let SourceItem::Block(b) = &item
             && !pacer.wait(b.start_ns, stop)
         {

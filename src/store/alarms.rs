@@ -328,7 +328,7 @@ impl Store {
             .await?
             .ok_or(StoreError::NotFound { what: "alarm", id })?;
         let outbox_ids = if notify {
-            insert_outbox_in(&mut tx, Some(id), &render(&alarm), notice.at_ns).await?
+            insert_outbox_in(&mut tx, Some(id), &render(&alarm), Some(notice.at_ns)).await?
         } else {
             vec![]
         };

@@ -24,7 +24,10 @@ pub struct OutboxRow {
     pub alarm_id: Option<i64>,
     pub fingerprint: String,
     pub payload: String,
+    /// Wall-clock time the row was queued.
     pub created_ns: i64,
+    /// Data time of the alarm transition that queued it (`None` for rows not tied to one).
+    pub data_ns: Option<i64>,
     pub attempts: i64,
     pub next_attempt_ns: i64,
     pub delivered_ns: Option<i64>,
@@ -59,24 +62,28 @@ pub struct OutboxStats {
     pub last_status: Option<i64>,
 }
 
+/// Writes `rows`; `created_ns` and the first `next_attempt_ns` are the wall clock (as
+/// `delivered_ns`), `data_ns` the data time of the transition (`None` when not from an alarm).
 pub(crate) async fn insert_outbox_in(
     conn: &mut SqliteConnection,
     alarm_id: Option<i64>,
     rows: &[NewOutbox],
-    at_ns: i64,
+    data_ns: Option<i64>,
 ) -> Result<Vec<i64>, StoreError> {
     let mut ids = Vec::with_capacity(rows.len());
+    let now = now_ns();
     for r in rows {
         let (id,): (i64,) = sqlx::query_as(
             "INSERT INTO webhook_outbox (receiver, alarm_id, fingerprint, payload, created_ns, \
-             next_attempt_ns) VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+             data_ns, next_attempt_ns) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&r.receiver)
         .bind(alarm_id)
         .bind(&r.fingerprint)
         .bind(&r.payload)
-        .bind(at_ns)
-        .bind(at_ns)
+        .bind(now)
+        .bind(data_ns)
+        .bind(now)
         .fetch_one(&mut *conn)
         .await?;
         ids.push(id);
@@ -84,14 +91,14 @@ pub(crate) async fn insert_outbox_in(
     Ok(ids)
 }
 
-const OUTBOX_COLUMNS: &str = "id, receiver, alarm_id, fingerprint, payload, created_ns, attempts, \
+const OUTBOX_COLUMNS: &str = "id, receiver, alarm_id, fingerprint, payload, created_ns, data_ns, attempts, \
      next_attempt_ns, delivered_ns, last_error, last_status";
 
 impl Store {
     /// Writes outbox rows not tied to an alarm (tests, manual re-sends).
     pub async fn enqueue_outbox(&self, rows: &[NewOutbox]) -> Result<Vec<i64>, StoreError> {
         let mut tx = self.write_tx().await?;
-        let ids = insert_outbox_in(&mut tx, None, rows, now_ns()).await?;
+        let ids = insert_outbox_in(&mut tx, None, rows, None).await?;
         tx.commit().await?;
         Ok(ids)
     }
