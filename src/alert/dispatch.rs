@@ -417,14 +417,22 @@ impl Worker {
                             (Some(429), "429 Too Many Requests".to_string())
                         }
                         Attempt::Failed { status, error, .. } => {
+                            let was_open = self.breaker.state() == BreakerState::Open;
                             self.breaker.on_failure(Instant::now());
+                            if !was_open && self.breaker.state() == BreakerState::Open {
+                                tracing::warn!(
+                                    receiver = %self.receiver.name,
+                                    cooldown_ms = self.receiver.breaker_cooldown_ms,
+                                    "webhook circuit breaker open: no request to this receiver until the cool-down ends"
+                                );
+                            }
                             (*status, error.clone())
                         }
                         Attempt::Delivered { .. } => unreachable!(),
                     };
                     self.counters().failed.fetch_add(1, Ordering::Relaxed);
                     let delay = retry_delay(&attempt, streak, &self.receiver, &mut self.rng);
-                    tracing::info!(
+                    tracing::warn!(
                         receiver = %self.receiver.name, id = row.id, ?status, %error,
                         delay_ms = delay.as_millis() as u64, "webhook attempt failed, will retry"
                     );

@@ -6,6 +6,7 @@
 //! clean shutdown. `replay` is the same weighing stage driven by a file as fast as possible.
 
 pub mod pipeline;
+pub mod reload;
 pub mod replay;
 pub mod run;
 pub mod source;
