@@ -8,6 +8,7 @@
 pub mod pipeline;
 pub mod reload;
 pub mod replay;
+pub mod retention;
 pub mod run;
 pub mod source;
 

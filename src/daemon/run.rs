@@ -157,6 +157,7 @@ pub async fn run(
         (Some(h), Some(d.spawn(stop_rx.clone())))
     };
     let alerter = Alerter::new(store.clone(), site.alert.clone(), dispatcher_handle.clone());
+    let retention_task = super::retention::spawn(store.clone(), &cfg, stop_rx.clone());
 
     // API.
     let (cmd_tx, cmd_rx) = mpsc::channel::<Command>(16);
@@ -296,6 +297,9 @@ pub async fn run(
     let _ = weigh_thread.join();
     let _ = stop_tx.send(true);
     if let Some(t) = dispatcher_task {
+        let _ = t.await;
+    }
+    if let Some(t) = retention_task {
         let _ = t.await;
     }
     match api_task.await {

@@ -49,6 +49,17 @@ pub struct DaemonConfig {
     pub calibration_trucks: usize,
     /// Store an indicator snapshot in the history at most this often, in data seconds.
     pub snapshot_interval_s: f64,
+    /// Retention: drop the event signals (≈ 16–25 kB per vehicle) of vehicles older than this
+    /// many days of data time before the newest stored vehicle; the records stay. Absent: keep.
+    pub keep_signals_days: Option<f64>,
+    /// Retention: delete recording files (`record_dir`) last written more than this many days
+    /// ago (wall clock). Absent: no age limit.
+    pub record_max_age_days: Option<f64>,
+    /// Retention: delete the oldest recording files while `record_dir` holds more than this many
+    /// bytes of `.mcap` files. Absent: no size limit.
+    pub record_max_bytes: Option<u64>,
+    /// How often the retention pass runs, in wall-clock seconds.
+    pub retention_interval_s: f64,
 }
 
 impl Default for DaemonConfig {
@@ -66,6 +77,10 @@ impl Default for DaemonConfig {
             seed: 7,
             calibration_trucks: 10,
             snapshot_interval_s: 3600.0,
+            keep_signals_days: None,
+            record_max_age_days: None,
+            record_max_bytes: None,
+            retention_interval_s: 600.0,
         }
     }
 }
@@ -103,6 +118,24 @@ impl DaemonConfig {
         }
         if !(self.snapshot_interval_s.is_finite() && self.snapshot_interval_s > 0.0) {
             out.push("daemon.snapshot_interval_s must be positive".into());
+        }
+        for (name, v) in [
+            ("keep_signals_days", self.keep_signals_days),
+            ("record_max_age_days", self.record_max_age_days),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                out.push(format!(
+                    "daemon.{name} must be a positive number of days, got {v}"
+                ));
+            }
+        }
+        if self.record_max_bytes == Some(0) {
+            out.push("daemon.record_max_bytes must be at least 1".into());
+        }
+        if !(self.retention_interval_s.is_finite() && self.retention_interval_s > 0.0) {
+            out.push("daemon.retention_interval_s must be positive".into());
         }
         out
     }
