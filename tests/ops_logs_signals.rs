@@ -60,7 +60,10 @@ fn sighup_is_handled_and_logs_are_plain_text() {
     let t0 = Instant::now();
     while !status_ok(port) {
         assert!(child.try_wait().unwrap().is_none(), "the daemon exited");
-        assert!(t0.elapsed() < Duration::from_secs(60), "the API never came up");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the API never came up"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     for _ in 0..2 {
@@ -75,7 +78,12 @@ fn sighup_is_handled_and_logs_are_plain_text() {
     Command::new("kill").args(["-TERM", &pid]).status().unwrap();
     let status = child.wait().unwrap();
     let mut err = String::new();
-    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
     assert_eq!(status.code(), Some(0), "{err}");
     assert!(err.contains("stopped cleanly"), "{err}");
     assert_eq!(
@@ -83,7 +91,10 @@ fn sighup_is_handled_and_logs_are_plain_text() {
         2,
         "each SIGHUP is logged: {err}"
     );
-    assert!(!err.contains('\x1b'), "ANSI escape codes on a pipe: {err:?}");
+    assert!(
+        !err.contains('\x1b'),
+        "ANSI escape codes on a pipe: {err:?}"
+    );
     assert_eq!(
         err.matches("API listening").count(),
         1,
