@@ -185,7 +185,26 @@ async fn the_daemon_prunes_signals_per_the_site_file() {
         .unwrap();
     // Until the data spans well over the kept window and a pass has dropped something.
     let t0 = Instant::now();
-    let store = Store::open_path(&db).await.unwrap();
+    // The daemon creates and migrates the file; open it once the API serves (after that).
+    let url = format!("http://127.0.0.1:{port}/api/v1/status");
+    while reqwest::get(&url).await.is_err() {
+        assert!(child.try_wait().unwrap().is_none(), "the daemon exited");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the API never came up"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let store = loop {
+        if let Ok(s) = Store::open_path(&db).await {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the database never opened"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
     loop {
         assert!(child.try_wait().unwrap().is_none(), "the daemon exited");
         assert!(t0.elapsed() < Duration::from_secs(120), "no pruning seen");
