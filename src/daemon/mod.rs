@@ -6,7 +6,9 @@
 //! clean shutdown. `replay` is the same weighing stage driven by a file as fast as possible.
 
 pub mod pipeline;
+pub mod reload;
 pub mod replay;
+pub mod retention;
 pub mod run;
 pub mod source;
 pub mod status;

@@ -100,6 +100,17 @@ pub struct DaemonConfig {
     /// `/api/v1/ready` and `bridgewatch_ready` turn not-ready when no block has arrived for this
     /// many wall-clock seconds (a dead feed). Default 30.
     pub stale_after_s: f64,
+    /// Retention: drop the event signals (≈ 16–25 kB per vehicle) of vehicles older than this
+    /// many days of data time before the newest stored vehicle; the records stay. Absent: keep.
+    pub keep_signals_days: Option<f64>,
+    /// Retention: delete recording files (`record_dir`) last written more than this many days
+    /// ago (wall clock). Absent: no age limit.
+    pub record_max_age_days: Option<f64>,
+    /// Retention: delete the oldest recording files while `record_dir` holds more than this many
+    /// bytes of `.mcap` files. Absent: no size limit.
+    pub record_max_bytes: Option<u64>,
+    /// How often the retention pass runs, in wall-clock seconds.
+    pub retention_interval_s: f64,
 }
 
 impl Default for DaemonConfig {
@@ -120,6 +131,10 @@ impl Default for DaemonConfig {
             api_max_connections: 256,
             api_shutdown_timeout_s: 10.0,
             stale_after_s: 30.0,
+            keep_signals_days: None,
+            record_max_age_days: None,
+            record_max_bytes: None,
+            retention_interval_s: 600.0,
         }
     }
 }
@@ -182,6 +197,24 @@ impl DaemonConfig {
         if self.api_max_connections == 0 {
             out.push("daemon.api_max_connections must be at least 1".into());
         }
+        for (name, v) in [
+            ("keep_signals_days", self.keep_signals_days),
+            ("record_max_age_days", self.record_max_age_days),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                out.push(format!(
+                    "daemon.{name} must be a positive number of days, got {v}"
+                ));
+            }
+        }
+        if self.record_max_bytes == Some(0) {
+            out.push("daemon.record_max_bytes must be at least 1".into());
+        }
+        if !(self.retention_interval_s.is_finite() && self.retention_interval_s > 0.0) {
+            out.push("daemon.retention_interval_s must be positive".into());
+        }
         out
     }
 }
@@ -207,6 +240,10 @@ struct DaemonSection {
     api_max_connections: usize,
     api_shutdown_timeout_s: f64,
     stale_after_s: f64,
+    keep_signals_days: Option<f64>,
+    record_max_age_days: Option<f64>,
+    record_max_bytes: Option<u64>,
+    retention_interval_s: f64,
 }
 
 impl Default for DaemonSection {
@@ -243,6 +280,10 @@ impl From<DaemonSection> for DaemonConfig {
             api_max_connections: f.api_max_connections,
             api_shutdown_timeout_s: f.api_shutdown_timeout_s,
             stale_after_s: f.stale_after_s,
+            keep_signals_days: f.keep_signals_days,
+            record_max_age_days: f.record_max_age_days,
+            record_max_bytes: f.record_max_bytes,
+            retention_interval_s: f.retention_interval_s,
         }
     }
 }
@@ -273,6 +314,10 @@ impl From<DaemonConfig> for DaemonSection {
             api_max_connections: c.api_max_connections,
             api_shutdown_timeout_s: c.api_shutdown_timeout_s,
             stale_after_s: c.stale_after_s,
+            keep_signals_days: c.keep_signals_days,
+            record_max_age_days: c.record_max_age_days,
+            record_max_bytes: c.record_max_bytes,
+            retention_interval_s: c.retention_interval_s,
         }
     }
 }
