@@ -20,13 +20,14 @@ use bridgewatch::api::{
 };
 use bridgewatch::config::Site;
 use bridgewatch::config::monitor::Statistic;
+use bridgewatch::model::time::now_ns;
 use bridgewatch::model::{
     EventSignals, RejectReason, RejectedEvent, VehicleRecord, WarningFlags, WeighResult,
 };
 use bridgewatch::monitor::{
     BinIndicators, Counters, IndicatorSnapshot, Phase, StatisticSnapshot as StatSnap, Summary,
 };
-use bridgewatch::store::{AlarmStatus, AlertNotice, NewOutbox, Store, now_ns};
+use bridgewatch::store::{AlarmStatus, AlertNotice, NewOutbox, Store};
 use bridgewatch::wim::InfluenceLine;
 use bridgewatch::wim::calibrate::{
     Calibration, CalibrationMethod, FORMAT_VERSION, LaneCalibration,

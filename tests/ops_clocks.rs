@@ -30,7 +30,7 @@ async fn outbox_created_ns_is_wall_time_and_data_time_has_its_own_column() {
         at_ns: Y2014_NS + 42,
         by: None,
     };
-    let before = bridgewatch::store::now_ns();
+    let before = bridgewatch::model::time::now_ns();
     store
         .apply_alarm_transition(&notice, |_| {
             vec![NewOutbox {
@@ -41,7 +41,7 @@ async fn outbox_created_ns_is_wall_time_and_data_time_has_its_own_column() {
         })
         .await
         .unwrap();
-    let after = bridgewatch::store::now_ns();
+    let after = bridgewatch::model::time::now_ns();
     let rows = store.outbox_rows("ops").await.unwrap();
     assert_eq!(rows.len(), 1);
     let r = &rows[0];

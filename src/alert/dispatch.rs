@@ -20,7 +20,8 @@ use tokio::time::Instant;
 use super::AlertError;
 use super::sign;
 use crate::config::alert::{AlertConfig, Receiver};
-use crate::store::{OutboxRow, Store, now_ns};
+use crate::model::time::now_ns;
+use crate::store::{OutboxRow, Store};
 
 /// Circuit-breaker state of a receiver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -1,7 +1,7 @@
 //! Alertmanager webhook payloads (version "4"), built from a stored alarm so that firing and
 //! resolved notifications of one alarm carry the same labels and fingerprint.
 
-pub use crate::model::rfc3339;
+pub use crate::model::time::rfc3339;
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};

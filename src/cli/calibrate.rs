@@ -74,7 +74,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         Method::Matrix => CalibrationMethod::Matrix,
         Method::Aligned => CalibrationMethod::PerTruckAligned,
     };
-    let created = crate::model::rfc3339(crate::store::now_ns());
+    let created = crate::model::time::rfc3339(crate::model::time::now_ns());
     let cal = calibrate(&site, &blocks, &truths, method, &created).context("calibration failed")?;
     std::fs::write(&args.out, cal.to_json())
         .with_context(|| format!("cannot write {}", args.out.display()))?;

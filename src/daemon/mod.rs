@@ -24,6 +24,6 @@ pub fn simulated_calibration(site: &Site, n: usize, seed: u64) -> anyhow::Result
         site,
         n,
         seed,
-        crate::store::now_ns(),
+        crate::model::time::now_ns(),
     )?)
 }

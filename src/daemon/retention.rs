@@ -101,7 +101,7 @@ pub async fn run_once(store: &Store, cfg: &DaemonConfig) {
                     Ok(0) => {}
                     Ok(n) => tracing::info!(
                         signals = n,
-                        before = %crate::model::rfc3339(before),
+                        before = %crate::model::time::rfc3339(before),
                         keep_days = days,
                         "retention: dropped the event signals of older vehicles (records kept)"
                     ),

@@ -65,7 +65,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<RunSummary> {
     let cfg = site.daemon.clone();
-    let started_ns = crate::store::now_ns();
+    let started_ns = crate::model::time::now_ns();
     // Bind first: a busy port fails at once, not after the database and the calibration
     // (the API serves once they are ready; `api::serve` logs "HTTP API listening").
     let listener = tokio::net::TcpListener::bind(&cfg.listen)
@@ -115,7 +115,7 @@ pub async fn run(
     };
     if let Some(p) = &resume_point {
         tracing::info!(
-            from = %crate::model::rfc3339(p.from_ns),
+            from = %crate::model::time::rfc3339(p.from_ns),
             engine_state = p.engine.is_some(),
             replayed = p.replayed.len(),
             "continuing from the checkpoint"
@@ -486,7 +486,7 @@ async fn handle_command(cmd: ControlCommand, writer: &mut Writer, weigh_tx: &Syn
             by,
             reply,
         } => {
-            let now = crate::store::now_ns();
+            let now = crate::model::time::now_ns();
             let r = async {
                 let row = store.acknowledge_alarm(alarm_id, &by, now).await?;
                 let id = crate::monitor::alarms::alarm_id(&row.rule, row.bin.map(|b| b as usize));
@@ -567,7 +567,7 @@ async fn active_or_simulated_calibration(
     let cal = tokio::task::spawn_blocking(move || super::simulated_calibration(&site2, n, seed))
         .await
         .context("the calibration task failed")??;
-    let created = crate::model::rfc3339(crate::store::now_ns());
+    let created = crate::model::time::rfc3339(crate::model::time::now_ns());
     let meta = CalibrationMeta {
         label: format!("simulated run of {n} trucks, {created}"),
         metadata: serde_json::json!({

@@ -65,7 +65,7 @@ impl Live {
     /// `seconds_since_last_block` filled in and `ready` turned off when that exceeds the
     /// staleness threshold.
     pub fn ingest(&self) -> IngestStatus {
-        self.ingest_at(crate::store::now_ns())
+        self.ingest_at(crate::model::time::now_ns())
     }
 
     /// [`Live::ingest`] at wall time `now_ns`.

@@ -225,7 +225,7 @@ impl Writer {
         for r in &batch.rejected {
             metrics.inc_rejected(r.reason.as_str());
         }
-        let now = crate::store::now_ns();
+        let now = crate::model::time::now_ns();
         if let Some(t) = batch.last_block_ns {
             metrics.set_ingest_lag_seconds(self.live.ingest_lag_seconds(now, t));
         }

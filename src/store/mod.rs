@@ -16,12 +16,15 @@
 //! needed to build.
 
 mod alarms;
+mod calibrations;
+mod checkpoint;
 mod codec;
 pub mod lock;
-mod misc;
 mod outbox;
 mod resume;
 mod retention;
+mod snapshots;
+mod truths;
 mod vehicles;
 
 use std::path::{Path, PathBuf};
@@ -32,10 +35,12 @@ use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
 pub use alarms::{AlarmEventRow, AlarmFilter, AlarmRow, AlarmStatus, AlarmTransition, AlertNotice};
+pub use calibrations::{CalibrationMeta, CalibrationRow};
+pub use checkpoint::Checkpoint;
 pub use codec::{SIGNALS_FORMAT, decode_signals, encode_signals};
 pub use lock::{DbLock, LockError};
-pub use misc::{CalibrationMeta, CalibrationRow, Checkpoint, IndicatorSnapshotRow};
 pub use outbox::{Delivery, NewOutbox, OutboxRow, OutboxStats};
+pub use snapshots::IndicatorSnapshotRow;
 pub use vehicles::{
     BatchCounts, Cursor, DayCount, IngestBatch, InsertCounts, Page, VehicleQuery, VehicleRow,
 };
@@ -185,12 +190,4 @@ pub(crate) fn floats_to_json(v: &[f64]) -> String {
 pub(crate) fn floats_from_json(s: &str) -> Result<Vec<f64>, StoreError> {
     let items: Vec<Option<f64>> = serde_json::from_str(s)?;
     Ok(items.into_iter().map(nan_if_null).collect())
-}
-
-/// Wall-clock now, ns since the Unix epoch.
-pub fn now_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
 }

@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 use sqlx::{FromRow, SqliteConnection};
 
-use super::{Store, StoreError, now_ns};
+use super::{Store, StoreError};
+use crate::model::time::now_ns;
 
 /// An outbox row to be written (one per receiver).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use serde::{Deserialize, Serialize};
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection};
 
-use super::misc::{Checkpoint, write_checkpoint};
+use super::checkpoint::{Checkpoint, write_checkpoint};
 use super::{MAX_BINDS, Store, StoreError, codec, floats_from_json, floats_to_json, nan_if_null};
 use crate::model::{
     EventSignals, RejectedEvent, UnknownRejectReason, VehicleRecord, VehicleTruth, WarningFlags,

@@ -6,6 +6,8 @@
 //! are plain data: no behaviour beyond small helpers, SI units inside, nanoseconds since the Unix
 //! epoch for absolute time.
 
+pub mod time;
+
 use serde::{Deserialize, Serialize};
 
 /// Nanoseconds per second, for time arithmetic at the edges.
@@ -445,35 +447,6 @@ impl std::str::FromStr for RejectReason {
 
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
-
-/// Days since 1970-01-01 → (year, month, day), proleptic Gregorian (H. Hinnant's algorithm).
-pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = (if mp < 10 { mp + 3 } else { mp - 9 }) as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
-}
-
-/// ns since the Unix epoch → RFC 3339 UTC with millisecond precision (`2026-12-13T20:08:43.123Z`).
-pub fn rfc3339(ns: i64) -> String {
-    let secs = ns.div_euclid(1_000_000_000);
-    let ms = ns.rem_euclid(1_000_000_000) / 1_000_000;
-    let days = secs.div_euclid(86_400);
-    let sod = secs.rem_euclid(86_400);
-    let (y, m, d) = civil_from_days(days);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{ms:03}Z",
-        sod / 3600,
-        (sod / 60) % 60,
-        sod % 60
-    )
-}
 
 #[cfg(test)]
 mod tests {

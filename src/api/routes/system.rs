@@ -10,7 +10,8 @@ use crate::api::error::{ApiError, error_response};
 use crate::api::routes::vehicles::VehicleView;
 use crate::api::state::{AppState, IngestStatus};
 use crate::config::Site;
-use crate::store::{AlarmFilter, VehicleQuery, now_ns};
+use crate::model::time::now_ns;
+use crate::store::{AlarmFilter, VehicleQuery};
 
 #[derive(Debug, Serialize)]
 pub struct Health {

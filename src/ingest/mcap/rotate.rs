@@ -21,7 +21,7 @@ const NS_PER_HOUR: i64 = 3600 * NS_PER_S;
 /// File name of the hour holding `time_ns`: `<prefix>-YYYYMMDDTHH.mcap` (UTC).
 pub fn hour_file_name(prefix: &str, time_ns: i64) -> String {
     let hour = time_ns.div_euclid(NS_PER_HOUR);
-    let (y, m, d) = crate::model::civil_from_days(hour.div_euclid(24));
+    let (y, m, d) = crate::model::time::civil_from_days(hour.div_euclid(24));
     format!(
         "{prefix}-{y:04}{m:02}{d:02}T{:02}.mcap",
         hour.rem_euclid(24)

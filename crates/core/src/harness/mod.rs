@@ -269,7 +269,7 @@ pub fn simulated_calibration(
     created_ns: i64,
 ) -> Result<Calibration, HarnessError> {
     let trucks = calibration_run(site, n, seed);
-    let created = crate::model::rfc3339(created_ns);
+    let created = crate::model::time::rfc3339(created_ns);
     calibrate_vehicles(site, seed, trucks, 10 * NS_PER_S, &created)
 }
 
