@@ -50,13 +50,9 @@ enum WriterMsg {
     SourceEnded(String),
 }
 
-/// How the daemon ended.
-#[derive(Debug, Default)]
-pub struct RunSummary {
-    pub blocks: u64,
-    pub vehicles: u64,
-    pub source_end: Option<String>,
-}
+/// How the daemon ended (the writer keeps it; defined beside the writer so the two files do
+/// not import each other).
+pub use super::writer::RunSummary;
 
 /// Runs the daemon until `shutdown` completes. `token` is the API's bearer token.
 pub async fn run(

@@ -22,7 +22,14 @@ use crate::monitor::{Monitor, MonitorState};
 use crate::store::{AlarmStatus, AlertNotice, Checkpoint, IngestBatch, Store};
 
 use super::pipeline::{Batch, ResumePoint};
-use super::run::RunSummary;
+
+/// How the daemon ended: what the writer committed and why the source stopped.
+#[derive(Debug, Default)]
+pub struct RunSummary {
+    pub blocks: u64,
+    pub vehicles: u64,
+    pub source_end: Option<String>,
+}
 
 /// Checkpoint state as stored (`monitor_state.state`).
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
