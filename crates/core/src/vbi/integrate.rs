@@ -61,29 +61,35 @@ pub fn period_elongation(scheme: Scheme, dt_over_t: f64) -> f64 {
     match scheme {
         Scheme::NewmarkAverage => (PI * dt_over_t) / (PI * dt_over_t).atan() - 1.0,
         Scheme::WilsonTheta { theta } => {
-            let (w, dt) = (2.0 * PI, dt_over_t);
-            let tau = theta * dt;
-            let mut a = nalgebra::Matrix3::zeros();
-            for j in 0..3 {
-                let mut e = [0.0; 3];
-                e[j] = 1.0;
-                let [u, v, acc] = e;
-                let a_tau = -w * w * (u + tau * v + tau * tau * acc / 3.0)
-                    / (1.0 + w * w * tau * tau / 6.0);
-                let a1 = acc + (a_tau - acc) / theta;
-                let v1 = v + dt / 2.0 * (acc + a1);
-                let u1 = u + dt * v + dt * dt / 6.0 * (a1 + 2.0 * acc);
-                a.set_column(j, &nalgebra::Vector3::new(u1, v1, a1));
-            }
-            let ev = a.complex_eigenvalues();
+            let ev = wilson_amplification(theta, dt_over_t).complex_eigenvalues();
             let lam = ev
                 .iter()
                 .max_by(|x, y| x.im.abs().total_cmp(&y.im.abs()))
                 .copied()
                 .unwrap_or_default();
-            2.0 * PI * dt / lam.im.atan2(lam.re).abs() - 1.0
+            2.0 * PI * dt_over_t / lam.im.atan2(lam.re).abs() - 1.0
         }
     }
+}
+
+/// Wilson-θ's amplification matrix for ü + ω²u = 0 with T = 1 s at Δt = `dt` (the derivation
+/// in [`period_elongation`]'s doc), acting on (u, u̇, ü).
+fn wilson_amplification(theta: f64, dt: f64) -> nalgebra::Matrix3<f64> {
+    let w = 2.0 * std::f64::consts::PI;
+    let tau = theta * dt;
+    let mut a = nalgebra::Matrix3::zeros();
+    for j in 0..3 {
+        let mut e = [0.0; 3];
+        e[j] = 1.0;
+        let [u, v, acc] = e;
+        let a_tau =
+            -w * w * (u + tau * v + tau * tau * acc / 3.0) / (1.0 + w * w * tau * tau / 6.0);
+        let a1 = acc + (a_tau - acc) / theta;
+        let v1 = v + dt / 2.0 * (acc + a1);
+        let u1 = u + dt * v + dt * dt / 6.0 * (a1 + 2.0 * acc);
+        a.set_column(j, &nalgebra::Vector3::new(u1, v1, a1));
+    }
+    a
 }
 
 /// Time step and scheme.
@@ -556,24 +562,10 @@ mod tests {
         (crossings[cycles] - crossings[0]) / cycles as f64
     }
 
-    /// Wilson-θ's elongation ([`period_elongation`]) and spectral radius |λ| of its
-    /// amplification matrix (the radius from the same hand-derived matrix, built here again).
+    /// Wilson-θ's elongation ([`period_elongation`]) and the spectral radius |λ| of its
+    /// amplification matrix.
     fn wilson_spectral(theta: f64, dt: f64) -> (f64, f64) {
-        let w = 2.0 * PI;
-        let tau = theta * dt;
-        let mut a = nalgebra::Matrix3::zeros();
-        for j in 0..3 {
-            let mut e = [0.0; 3];
-            e[j] = 1.0;
-            let [u, v, acc] = e;
-            let a_tau =
-                -w * w * (u + tau * v + tau * tau * acc / 3.0) / (1.0 + w * w * tau * tau / 6.0);
-            let a1 = acc + (a_tau - acc) / theta;
-            let v1 = v + dt / 2.0 * (acc + a1);
-            let u1 = u + dt * v + dt * dt / 6.0 * (a1 + 2.0 * acc);
-            a.set_column(j, &nalgebra::Vector3::new(u1, v1, a1));
-        }
-        let rho = a
+        let rho = wilson_amplification(theta, dt)
             .complex_eigenvalues()
             .iter()
             .map(|l| l.norm())
