@@ -288,13 +288,21 @@ fn fifty_random_kills_and_stops_store_what_one_replay_does() {
 
 #[test]
 fn a_sequence_jump_of_the_feed_neither_hangs_nor_counts_as_lost_blocks() {
+    use bridgewatch::config::Site;
     use bridgewatch::model::{Block, ChannelSamples, SourceItem};
-    let block = |seq: u64| {
+    // Blocks the edge validation accepts (the default site's channels and block length, times
+    // moving forward), so that only the sequence numbers are odd.
+    let site = Site::default_site();
+    let block = move |seq: u64, t_s: i64| {
         SourceItem::Block(Block {
             seq,
-            start_ns: 1_388_534_400_000_000_000 + (seq % 1_000_000) as i64 * 1_000_000_000,
-            sample_rate_hz: 512,
-            channels: vec![ChannelSamples::all_valid(1, vec![0.0; 512])],
+            start_ns: 1_388_534_400_000_000_000 + t_s * 1_000_000_000,
+            sample_rate_hz: site.sample_rate_hz,
+            channels: site
+                .channels
+                .iter()
+                .map(|c| ChannelSamples::all_valid(c.id, vec![0.0; site.block_samples]))
+                .collect(),
             temperature_c: None,
             temperature_age_s: None,
         })
@@ -309,7 +317,7 @@ fn a_sequence_jump_of_the_feed_neither_hangs_nor_counts_as_lost_blocks() {
             .unwrap();
         rt.block_on(async move {
             let listener = tokio::net::TcpListener::from_std(listener).unwrap();
-            let items = vec![block(0), block(5), block(1_000_000_000_000_000)];
+            let items = vec![block(0, 0), block(5, 5), block(1_000_000_000_000_000, 6)];
             let _ = bridgewatch::ingest::tcp::serve(&listener, items, serde_json::json!({})).await;
             // Keep the listener (and the connection attempts) quiet until the test ends.
             tokio::time::sleep(Duration::from_secs(20)).await;
