@@ -89,10 +89,9 @@ fn a_recording_with_a_corrupt_chunk_exits_3() {
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
 }
 
-/// NaN, ±Inf, 1e30, 7 and 200,000 samples, time going backwards, a repeated block and a block
-/// a day in the future are each refused, counted by reason, and the replay exits 3.
-#[test]
-fn implausible_blocks_are_refused_counted_and_exit_3() {
+/// A recording of the default site whose blocks are, in order: good; NaN; +Inf; −Inf; 1e30;
+/// 7 and 200,000 samples; good; backwards; a repeat; a block dated 2100; good.
+fn implausible_recording(dir: &Path) -> std::path::PathBuf {
     let site = Site::default_site();
     // 2026-12-13T20:00:00Z: in the past for this test's wall clock.
     let t0 = 1_797_192_000 * NS_PER_S;
@@ -141,9 +140,17 @@ fn implausible_blocks_are_refused_counted_and_exit_3() {
         rec.write(&SourceItem::Block(b.clone())).unwrap();
     }
     let bytes = rec.finish().unwrap().0.into_inner();
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("implausible.mcap");
+    let file = dir.join("implausible.mcap");
     std::fs::write(&file, bytes).unwrap();
+    file
+}
+
+/// NaN, ±Inf, 1e30, 7 and 200,000 samples, time going backwards, a repeated block and a block
+/// a day in the future are each refused, counted by reason, and the replay exits 3.
+#[test]
+fn implausible_blocks_are_refused_counted_and_exit_3() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = implausible_recording(dir.path());
     let o = bin()
         .args([
             "replay",
@@ -268,4 +275,69 @@ fn outside_the_repository_the_built_in_site_is_used() {
         "run failed: {early_exit:?}\n{stderr}"
     );
     assert!(stderr.contains("built-in default site"), "{stderr}");
+}
+
+/// The daemon replaying the same recording reports the refusals on `/metrics`
+/// (`bridgewatch_refused_blocks{reason}`), with the counts the replay command prints.
+#[test]
+fn the_daemon_reports_refused_blocks_on_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = implausible_recording(dir.path());
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = bin()
+        .args(["run", "--replay", p(&file), "--speed", "max"])
+        .args(["--db", p(&dir.path().join("d.db"))])
+        .args(["--listen", &format!("127.0.0.1:{port}")])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let url = format!("http://127.0.0.1:{port}/metrics");
+    let want = [
+        ("non_finite", 3),
+        ("saturated", 1),
+        ("sample_count", 2),
+        ("time_backwards", 2),
+        ("future_dated", 1),
+    ];
+    let t0 = std::time::Instant::now();
+    let mut last = String::new();
+    let found = loop {
+        if let Some(body) = rt.block_on(async { reqwest::get(&url).await.ok()?.text().await.ok() })
+        {
+            last = body;
+            if want.iter().all(|(r, n)| {
+                last.contains(&format!(
+                    "bridgewatch_refused_blocks{{reason=\"{r}\"}} {n}\n"
+                ))
+            }) {
+                break true;
+            }
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(60) {
+            break false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    assert!(
+        found,
+        "{}",
+        last.lines()
+            .filter(|l| l.contains("refused"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
 }

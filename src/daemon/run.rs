@@ -182,9 +182,13 @@ pub async fn run(
     // Source → weighing → writer.
     let stop = Arc::new(AtomicBool::new(false));
     let (src_tx, src_rx) = sync_channel::<WeighMsg>(cfg.queue_capacity);
+    // The edge validation's refusal counts, shared by the source and `/metrics`.
+    let refused = Arc::new(crate::ingest::validate::RefusalCounts::default());
+    metrics.follow_refusals(Arc::clone(&refused));
     let source_thread = source::spawn(
         cfg.source.clone(),
         &site,
+        Arc::clone(&refused),
         resume,
         resume_point.as_ref().map(|p| p.from_ns),
         src_tx.clone(),

@@ -19,7 +19,7 @@ use crate::config::Site;
 use crate::config::daemon::Source;
 use crate::ingest::mcap::{EndOfFile, McapSource};
 use crate::ingest::tcp::{ClientOptions, FeedEvent, spawn_client};
-use crate::ingest::validate::{BlockLimits, BlockValidator};
+use crate::ingest::validate::{BlockLimits, BlockValidator, RefusalCounts};
 use crate::model::{NS_PER_S, SourceItem};
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
@@ -130,6 +130,7 @@ pub fn simulator_for_resume(site: &Site, seed: u64, resume: SimulatorResume) -> 
 pub fn spawn(
     source: Source,
     site: &Site,
+    refused: Arc<RefusalCounts>,
     resume: SimulatorResume,
     replay_from_ns: Option<i64>,
     tx: SyncSender<WeighMsg>,
@@ -148,11 +149,12 @@ pub fn spawn(
                     true,
                 ),
                 Source::Replay { path } => {
-                    run_replay(&site, path, cfg.speed, replay_from_ns, &tx, &stop)
+                    run_replay(&site, &refused, path, cfg.speed, replay_from_ns, &tx, &stop)
                 }
                 Source::Tcp { address } => (
                     run_tcp(
                         &site,
+                        &refused,
                         address.clone(),
                         cfg.queue_capacity,
                         &tx,
@@ -207,6 +209,7 @@ fn run_simulator(
 /// Plays a recording from `from_ns` on; `(why it ended, whether it was read to a proper end)`.
 fn run_replay(
     site: &Site,
+    refused: &Arc<RefusalCounts>,
     path: &str,
     speed: f64,
     from_ns: Option<i64>,
@@ -214,7 +217,8 @@ fn run_replay(
     stop: &AtomicBool,
 ) -> (String, bool) {
     // Edge validation (docs/mcap.md, "Block validation"); `validator.counts()` for metrics.
-    let validator = BlockValidator::new(site, &BlockLimits::default(), path);
+    let validator =
+        BlockValidator::new(site, &BlockLimits::default(), path).with_counts(Arc::clone(refused));
     let mut source = match McapSource::open(path) {
         Ok(s) => s.with_validator(validator),
         Err(e) => return (format!("cannot open recording {path}: {e}"), true),
@@ -254,6 +258,7 @@ fn run_replay(
 
 fn run_tcp(
     site: &Site,
+    refused: &Arc<RefusalCounts>,
     addr: String,
     capacity: usize,
     tx: &SyncSender<WeighMsg>,
@@ -263,11 +268,10 @@ fn run_tcp(
     // Edge validation (docs/tcp-feed.md); `validator.counts()` for metrics.
     let options = ClientOptions {
         channel_capacity: capacity,
-        validator: Some(BlockValidator::new(
-            site,
-            &BlockLimits::default(),
-            &format!("tcp {addr}"),
-        )),
+        validator: Some(
+            BlockValidator::new(site, &BlockLimits::default(), &format!("tcp {addr}"))
+                .with_counts(Arc::clone(refused)),
+        ),
         ..ClientOptions::default()
     };
     let (mut rx, handle) = {

@@ -12,7 +12,7 @@
 //! never drift from their source.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Mutex, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
 use prometheus_client::encoding::text::encode;
@@ -222,6 +222,9 @@ pub struct Metrics {
     vehicles: Family<Labels, Counter>,
     rejected: Family<Labels, Counter>,
     dropped: Family<Labels, Counter>,
+    refused_blocks: Family<Labels, Gauge>,
+    /// The edge validation's counts, read at every scrape.
+    refusals: std::sync::OnceLock<Arc<crate::ingest::validate::RefusalCounts>>,
     queue_depth: Family<Labels, Gauge>,
     ingest_lag: Gauge<f64, AtomicU64>,
     since_last_block: Gauge<f64, AtomicU64>,
@@ -255,6 +258,8 @@ impl Metrics {
             vehicles: Family::default(),
             rejected: Family::default(),
             dropped: Family::default(),
+            refused_blocks: Family::default(),
+            refusals: std::sync::OnceLock::new(),
             queue_depth: Family::default(),
             ingest_lag: Gauge::default(),
             since_last_block: Gauge::default(),
@@ -289,6 +294,12 @@ impl Metrics {
             "bridgewatch_dropped",
             "Items dropped, per pipeline stage (should stay 0: stages apply back-pressure)",
             m.dropped.clone(),
+        );
+        registry.register(
+            "bridgewatch_refused_blocks",
+            "Blocks refused at the edge since the daemon started, per reason (docs/mcap.md, \
+             \"Block validation\")",
+            m.refused_blocks.clone(),
         );
         registry.register(
             "bridgewatch_queue_depth",
@@ -365,6 +376,20 @@ impl Metrics {
         self.dropped.get_or_create(&label("stage", stage)).inc_by(n);
     }
 
+    /// Report the edge validation's refusal counts (`bridgewatch_refused_blocks{reason}`), read
+    /// at every scrape; the first set given is kept.
+    pub fn follow_refusals(&self, counts: Arc<crate::ingest::validate::RefusalCounts>) {
+        let _ = self.refusals.set(counts);
+    }
+
+    fn set_refused_blocks(&self, counts: &std::collections::BTreeMap<&'static str, u64>) {
+        for (reason, n) in counts {
+            self.refused_blocks
+                .get_or_create(&label("reason", *reason))
+                .set(i64::try_from(*n).unwrap_or(i64::MAX));
+        }
+    }
+
     /// Current depth of the channel `queue`.
     pub fn set_queue_depth(&self, queue: &str, n: usize) {
         self.queue_depth
@@ -419,6 +444,9 @@ impl Metrics {
             self.webhook_pending
                 .get_or_create(&label("receiver", s.receiver.clone()))
                 .set(s.pending);
+        }
+        if let Some(c) = self.refusals.get() {
+            self.set_refused_blocks(&c.snapshot());
         }
         let mut out = String::new();
         if let Err(e) = encode(&mut out, &self.registry) {

@@ -189,11 +189,16 @@ impl BlockValidator {
         Arc::clone(&self.counts)
     }
 
+    /// Count into `counts` instead of counts of its own (the daemon shares one set between the
+    /// source's validator, which is rebuilt on a reconnection, and `/metrics`).
+    pub fn with_counts(mut self, counts: Arc<RefusalCounts>) -> Self {
+        self.counts = counts;
+        self
+    }
+
     /// The wall clock, ns since the Unix epoch (what the edge passes as `now_ns`).
     pub fn wall_clock_ns() -> i64 {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+        crate::model::time::now_ns()
     }
 
     /// Check `block` at wall-clock time `now_ns`. An accepted block becomes the previous block;
