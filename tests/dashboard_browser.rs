@@ -615,8 +615,11 @@ fn dashboard_pages_load_draw_data_and_acknowledge_an_alarm() {
     page("indicators");
     b.wait_js(
         "indicator charts",
-        limit,
-        "return ['ch-stdtemp','ch-hist','ch-freq'].every((id) => \
+        limit * 3,
+        // The per-bin history too: on a loaded machine the first stored snapshots may hold no
+        // value for a bin yet, and the page's next poll (12 s) draws the later ones.
+        "return ['ch-stdtemp','ch-hist','ch-freq','ch-bin-0-mean','ch-bin-0-std','ch-bin-1-mean', \
+         'ch-bin-1-std','ch-bin-2-mean','ch-bin-2-std'].every((id) => \
          Number((document.getElementById(id) || {dataset: {}}).dataset.points || 0) > 0);",
     );
     for bin in 0..3 {
