@@ -119,15 +119,17 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     ]
 }
 
+/// Applies `m`; a mutation that no longer fits (an earlier cut left too few bytes) does nothing.
 fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
     let n = bytes.len();
     match *m {
-        Mutation::Xor(a, x) => bytes[a % n] ^= x,
-        Mutation::U32(a, v) => {
+        Mutation::Xor(a, x) if n > 0 => bytes[a % n] ^= x,
+        Mutation::U32(a, v) if n > 4 => {
             let a = a % (n - 4);
             bytes[a..a + 4].copy_from_slice(&v.to_le_bytes());
         }
-        Mutation::Cut(a) => bytes.truncate(a % n),
+        Mutation::Cut(a) if n > 0 => bytes.truncate(a % n),
+        _ => {}
     }
 }
 
@@ -214,7 +216,11 @@ fn edit() -> impl Strategy<Value = Edit> {
 
 fn apply_edit(text: &str, e: &Edit) -> String {
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
-    let n = lines.len().max(1);
+    // An earlier edit may have left nothing to edit.
+    if lines.is_empty() || text.is_empty() {
+        return text.to_string();
+    }
+    let n = lines.len();
     match *e {
         Edit::Value(i, v) => {
             let l = &mut lines[i % n];

@@ -331,15 +331,17 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     ]
 }
 
+/// Applies `m`; a mutation that no longer fits (an earlier cut left too few bytes) does nothing.
 fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
     let n = bytes.len();
     match *m {
-        Mutation::Xor(at, x) => bytes[at % n] ^= x,
-        Mutation::Length(at, v) => {
+        Mutation::Xor(at, x) if n > 0 => bytes[at % n] ^= x,
+        Mutation::Length(at, v) if n > 8 => {
             let at = at % (n - 8);
             bytes[at..at + 8].copy_from_slice(&v.to_le_bytes());
         }
-        Mutation::Cut(at) => bytes.truncate(at % n),
+        Mutation::Cut(at) if n > 0 => bytes.truncate(at % n),
+        _ => {}
     }
 }
 
