@@ -466,14 +466,19 @@ where
                 }
                 // Nothing to send: wait for an item, and notice a client that went away (a
                 // killed daemon) or a new one (which takes the feed over) meanwhile.
+                // Biased, the client's state first: when its close and a new item are both
+                // ready, the item must not be written into the closed socket (a write after
+                // the peer's FIN still succeeds locally), where it would be lost to the next
+                // client carrying on.
                 let mut scratch = [0u8; 64];
                 tokio::select! {
-                    e = rx.recv(), if !done => Wake::Item(e),
+                    biased;
                     r = s.read(&mut scratch) => match r {
                         Ok(0) | Err(_) => Wake::Gone,
                         Ok(_) => Wake::Nothing,
                     },
                     a = listener.accept() => Wake::Client(a),
+                    e = rx.recv(), if !done => Wake::Item(e),
                 }
             }
         };
@@ -796,8 +801,6 @@ mod tests {
     /// between blocks are resent with the block after them; a request beyond the newest block
     /// waits for new items; `CARRY_ON` continues where the last connection stopped.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    #[ignore = "known failure, not yet understood: the first raw client gets no item within 10 s \
-                (the end-to-end resume is covered by tests/daemon_restart_tcp.rs)"]
     async fn the_logger_resends_from_the_requested_seq() {
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
@@ -826,7 +829,10 @@ mod tests {
         assert_eq!(label(&got), ["b0", "t1", "b1", "temp", "b2", "b3"]);
         let got = raw_client(addr, Some(1), 5).await;
         assert_eq!(label(&got), ["t1", "b1", "temp", "b2", "b3"]);
-        // Carry on: what was not sent yet.
+        // Carry on: what was not sent yet. The last client has hung up; the logger notices
+        // that before the next item comes (on a real feed the daemon asks for a seq, and an
+        // item written into a dead connection is resent from the ring).
+        tokio::time::sleep(Duration::from_millis(300)).await;
         feed.send(block(4)).unwrap();
         let got = raw_client(addr, Some(CARRY_ON), 1).await;
         assert_eq!(label(&got), ["b4"]);
