@@ -54,7 +54,7 @@ pub enum ApiError {
 
 impl ApiError {
     /// A 400 with a machine-readable code.
-    pub fn bad_request(code: &'static str, message: impl Into<String>) -> Self {
+    pub(crate) fn bad_request(code: &'static str, message: impl Into<String>) -> Self {
         ApiError::BadRequest {
             code,
             message: message.into(),
@@ -62,7 +62,7 @@ impl ApiError {
     }
 
     /// The HTTP status of this error.
-    pub fn status(&self) -> StatusCode {
+    pub(crate) fn status(&self) -> StatusCode {
         match self {
             ApiError::BadRequest { .. } => StatusCode::BAD_REQUEST,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
@@ -84,7 +84,7 @@ impl ApiError {
     }
 
     /// The machine-readable code of this error.
-    pub fn code(&self) -> &'static str {
+    pub(crate) fn code(&self) -> &'static str {
         match self {
             ApiError::BadRequest { code, .. } => code,
             ApiError::Store(StoreError::BadCursor(_)) => "bad_cursor",
@@ -107,7 +107,7 @@ impl ApiError {
 }
 
 /// The code used for a status when nothing more specific is known.
-pub fn code_of(status: StatusCode) -> &'static str {
+pub(crate) fn code_of(status: StatusCode) -> &'static str {
     match status.as_u16() {
         400 => "bad_request",
         401 => "unauthorized",
@@ -139,7 +139,7 @@ struct ErrorDetail<'a> {
 }
 
 /// The JSON error response for `status`, `code`, `message`.
-pub fn error_response(status: StatusCode, code: &str, message: &str) -> Response {
+pub(crate) fn error_response(status: StatusCode, code: &str, message: &str) -> Response {
     let body = ErrorBody {
         error: ErrorDetail { code, message },
     };
@@ -215,7 +215,7 @@ impl From<crate::daemon::status::CommandError> for ApiError {
 /// A complete HTTP/1.1 response (head and JSON body) for what hyper refuses before the router
 /// sees a request: 400 (unparsable request line or header), 414 (URI too long), 431 (request
 /// head too large). The connection is closed after it, as hyper does.
-pub fn http_layer_response(status: u16) -> Vec<u8> {
+pub(crate) fn http_layer_response(status: u16) -> Vec<u8> {
     let message = match status {
         414 => "the request URI is too long",
         431 => "the request head (request line and headers) is too large",
@@ -225,7 +225,7 @@ pub fn http_layer_response(status: u16) -> Vec<u8> {
 }
 
 /// The response to a connection over the API's connection cap (`api_max_connections`).
-pub fn over_capacity_response(cap: usize) -> Vec<u8> {
+pub(crate) fn over_capacity_response(cap: usize) -> Vec<u8> {
     raw_response(
         503,
         &format!("the API has {cap} open connections, its limit; retry later"),
@@ -254,7 +254,7 @@ fn raw_response(status: u16, message: &str) -> Vec<u8> {
 
 /// Rewrites every error response that is not already JSON (axum's 404/405, the body-limit 413,
 /// the timeout layer's 503) into the JSON error body, keeping its status.
-pub async fn json_errors(resp: Response) -> Response {
+pub(crate) async fn json_errors(resp: Response) -> Response {
     let status = resp.status();
     if !(status.is_client_error() || status.is_server_error()) {
         return resp;

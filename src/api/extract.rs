@@ -15,7 +15,7 @@ use super::state::AppState;
 
 /// `Query<T>` whose rejection is an [`ApiError`] (400).
 #[derive(Debug)]
-pub struct ApiQuery<T>(pub T);
+pub(crate) struct ApiQuery<T>(pub T);
 
 impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for ApiQuery<T> {
     type Rejection = ApiError;
@@ -28,7 +28,7 @@ impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for ApiQuer
 
 /// `Path<T>` whose rejection is an [`ApiError`] (400).
 #[derive(Debug)]
-pub struct ApiPath<T>(pub T);
+pub(crate) struct ApiPath<T>(pub T);
 
 impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for ApiPath<T> {
     type Rejection = ApiError;
@@ -42,7 +42,7 @@ impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for ApiPath
 /// The raw body (`Bytes`) whose rejection is an [`ApiError`]: 413 over the limit, 408 when the
 /// body stops arriving.
 #[derive(Debug)]
-pub struct ApiBody(pub Bytes);
+pub(crate) struct ApiBody(pub Bytes);
 
 impl<S: Send + Sync> FromRequest<S> for ApiBody {
     type Rejection = ApiError;
@@ -55,7 +55,7 @@ impl<S: Send + Sync> FromRequest<S> for ApiBody {
 /// Proof that the request carried the configured bearer token. Put it first among a handler's
 /// arguments so that an unauthenticated request is refused before its body is read.
 #[derive(Debug, Clone, Copy)]
-pub struct Authorized;
+pub(crate) struct Authorized;
 
 impl FromRequestParts<AppState> for Authorized {
     type Rejection = ApiError;
@@ -95,7 +95,7 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 
 /// Parses a time parameter: an integer (ns since the Unix epoch) or an RFC 3339 timestamp
 /// (`2026-12-13T08:00:00Z`, `2026-12-13T10:00:00.5+02:00`).
-pub fn parse_time(name: &str, value: &str) -> Result<i64, ApiError> {
+pub(crate) fn parse_time(name: &str, value: &str) -> Result<i64, ApiError> {
     let v = value.trim();
     if let Ok(ns) = v.parse::<i64>() {
         return Ok(ns);
@@ -112,12 +112,12 @@ pub fn parse_time(name: &str, value: &str) -> Result<i64, ApiError> {
 }
 
 /// An optional time parameter.
-pub fn opt_time(name: &str, value: Option<&str>) -> Result<Option<i64>, ApiError> {
+pub(crate) fn opt_time(name: &str, value: Option<&str>) -> Result<Option<i64>, ApiError> {
     value.map(|v| parse_time(name, v)).transpose()
 }
 
 /// A time range `[from, to)`; `from` must be before `to` when both are given.
-pub fn time_range(
+pub(crate) fn time_range(
     from: Option<&str>,
     to: Option<&str>,
 ) -> Result<(Option<i64>, Option<i64>), ApiError> {

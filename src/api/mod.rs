@@ -10,13 +10,13 @@
 //! mistakes get a 4xx. Binding to loopback is the daemon's choice; this module takes a listener.
 //! See `docs/api.md`.
 
-pub mod dashboard;
+pub(crate) mod dashboard;
 pub mod error;
-pub mod extract;
+pub(crate) mod extract;
 pub mod openapi;
-pub mod routes;
-pub mod server;
-pub mod state;
+pub(crate) mod routes;
+pub(crate) mod server;
+pub(crate) mod state;
 
 use std::future::Future;
 
@@ -28,13 +28,13 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
-pub use error::ApiError;
+pub(crate) use error::ApiError;
 pub use state::{ApiConfig, AppState, CommandError, ControlCommand, IngestStatus, Live, Metrics};
 
 use routes::{alarms, calibration, charts, indicators, system, vehicles};
 
 /// Prefix of the JSON API.
-pub const PREFIX: &str = "/api/v1";
+pub(crate) const PREFIX: &str = "/api/v1";
 
 /// The whole API: `/api/v1/...`, `/metrics`, `/openapi.json` and the dashboard (`/`), with the body limit, a body
 /// timeout of half the request timeout (→ 408), the request timeout (→ 503) and JSON error

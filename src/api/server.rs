@@ -46,12 +46,12 @@ use super::state::ApiConfig;
 
 /// Largest request head (request line and headers) accepted, bytes; a larger one is 431. Above
 /// hyper's 65,534-byte URI limit (414), so a long URI is named as such.
-pub const MAX_HEAD_BYTES: usize = 96 * 1024;
+pub(crate) const MAX_HEAD_BYTES: usize = 96 * 1024;
 
 /// Serves `app` on `listener` with the limits of `config` until `shutdown` completes; then stops
 /// accepting, lets the connections finish for at most `config.shutdown_timeout` and drops the
 /// rest.
-pub async fn serve_with_limits(
+pub(crate) async fn serve_with_limits(
     listener: TcpListener,
     app: Router,
     config: &ApiConfig,
@@ -189,7 +189,7 @@ impl Refused {
 
 /// The socket, recording when bytes last moved (for the idle timeout) and giving hyper's
 /// automatic 400/414/431 responses the JSON error body.
-pub struct ErrorBodyIo {
+pub(crate) struct ErrorBodyIo {
     inner: TcpStream,
     activity: Arc<AtomicU64>,
     epoch: Instant,

@@ -88,7 +88,7 @@ impl ApiConfig {
 impl ApiConfig {
     /// How long a handler waits for the daemon to answer a [`ControlCommand`]: 5 s, or less when the
     /// request timeout is shorter (so the handler answers before the timeout layer does).
-    pub fn command_timeout(&self) -> Duration {
+    pub(crate) fn command_timeout(&self) -> Duration {
         Duration::from_secs(5).min(self.request_timeout.mul_f64(0.8))
     }
 }

@@ -22,7 +22,7 @@ use crate::model::{EventSignals, SourceItem, VehicleRecord};
 use crate::wim::{WimEngine, WimOutput};
 
 #[derive(Debug, Args)]
-pub struct AnalyzeArgs {
+pub(crate) struct AnalyzeArgs {
     /// MCAP recording (from `bridgewatch simulate` or the recorder).
     #[arg(long)]
     pub recording: PathBuf,

@@ -19,7 +19,7 @@ use crate::wim::campaign::{Campaign, CampaignClasses, CampaignReport, PassErrors
 use crate::wim::cost323::CriterionResult;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Method {
+pub(crate) enum Method {
     /// Least-squares influence-line ordinates from all trucks at once, smoothness-regularised.
     Matrix,
     /// Seed-000: one line per truck, aligned at the highest peak and averaged.
@@ -27,7 +27,7 @@ pub enum Method {
 }
 
 #[derive(Debug, Args)]
-pub struct CalibrateArgs {
+pub(crate) struct CalibrateArgs {
     /// Site file.
     /// Default: `config/default.toml` if that file exists here, else the built-in default site.
     #[arg(long)]

@@ -17,7 +17,7 @@ use crate::wim::evaluate::{EvaluateOptions, MATCH_TOLERANCE_NS, evaluate};
 use crate::wim::reference::{evaluate_reference, parse_reference_csv};
 
 #[derive(Debug, Args)]
-pub struct EvaluateArgs {
+pub(crate) struct EvaluateArgs {
     /// The recording whose ground truth the records are compared with.
     #[arg(
         long,

@@ -10,7 +10,7 @@ use crate::fleet::Central;
 use crate::fleet::api::FleetState;
 
 #[derive(Debug, Args)]
-pub struct FleetArgs {
+pub(crate) struct FleetArgs {
     /// Environment variable holding the central PostgreSQL connection string (never the string
     /// itself on the command line, where `ps` shows it).
     #[arg(long, value_name = "VAR", default_value = "BRIDGEWATCH_CENTRAL_URL")]

@@ -15,7 +15,7 @@ use crate::ingest::import::import_to_mcap;
 pub const EXIT_PARTIAL: u8 = 3;
 
 #[derive(Debug, Args)]
-pub struct ImportArgs {
+pub(crate) struct ImportArgs {
     /// Export files or folders (a folder: all its files, in name order; the files are put in
     /// time order by their first sample).
     #[arg(required = true)]

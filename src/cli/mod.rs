@@ -15,16 +15,16 @@ macro_rules! outln {
     };
 }
 
-pub mod analyze;
-pub mod calibrate;
-pub mod damage_spec;
-pub mod evaluate;
-pub mod fleet;
-pub mod import;
-pub mod replay;
-pub mod run;
-pub mod simulate;
-pub mod study;
+pub(crate) mod analyze;
+pub(crate) mod calibrate;
+pub(crate) mod damage_spec;
+pub(crate) mod evaluate;
+pub(crate) mod fleet;
+pub(crate) mod import;
+pub(crate) mod replay;
+pub(crate) mod run;
+pub(crate) mod simulate;
+pub(crate) mod study;
 
 /// Exit code for a configuration error (bad site file, bad flags).
 pub const EXIT_CONFIG: u8 = 2;
@@ -80,13 +80,13 @@ pub fn error_line(e: &anyhow::Error) -> String {
     version,
     about = "Bridge weigh-in-motion and damage monitoring"
 )]
-pub struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {
+pub(crate) enum Command {
     /// Run the monitoring daemon (default: the built-in simulator, accelerated; the database in
     /// ./data/bridgewatch.db; the API on 127.0.0.1:8080).
     Run(run::RunArgs),

@@ -18,7 +18,7 @@ use crate::store::Store;
 pub const EXIT_PARTIAL: u8 = 3;
 
 #[derive(Debug, Args)]
-pub struct ReplayArgs {
+pub(crate) struct ReplayArgs {
     /// The recording (`bridgewatch simulate` or the daemon's hourly files).
     pub recording: PathBuf,
     /// Site file.

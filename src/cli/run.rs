@@ -11,7 +11,7 @@ use crate::config::Config;
 use crate::config::daemon::Source;
 
 #[derive(Debug, Args)]
-pub struct RunArgs {
+pub(crate) struct RunArgs {
     /// Site file (its `[daemon]` section holds the defaults of the flags below).
     /// Default: `config/default.toml` if that file exists here, else the built-in default site.
     #[arg(long)]

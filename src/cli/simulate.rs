@@ -16,7 +16,7 @@ use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::{TrafficGenerator, calibration_run};
 
 #[derive(Debug, Args)]
-pub struct SimulateArgs {
+pub(crate) struct SimulateArgs {
     /// Site file.
     /// Default: `config/default.toml` if that file exists here, else the built-in default site.
     #[arg(long)]

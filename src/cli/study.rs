@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::study::{self, Progress, StudyOptions};
 
 #[derive(Debug, Args)]
-pub struct StudyArgs {
+pub(crate) struct StudyArgs {
     /// The study to run; `list` prints the catalogue.
     pub name: String,
     /// Site file.

@@ -6,13 +6,13 @@
 //! clean shutdown. `replay` is the same weighing stage driven by a file as fast as possible.
 
 pub mod pipeline;
-pub mod reload;
+pub(crate) mod reload;
 pub mod replay;
 pub mod retention;
-pub mod run;
-pub mod source;
+pub(crate) mod run;
+pub(crate) mod source;
 pub mod status;
-pub mod writer;
+pub(crate) mod writer;
 
 use crate::config::{SimulatorConfig, Site};
 use crate::wim::Calibration;

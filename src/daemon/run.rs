@@ -52,7 +52,7 @@ enum WriterMsg {
 
 /// How the daemon ended (the writer keeps it; defined beside the writer so the two files do
 /// not import each other).
-pub use super::writer::RunSummary;
+pub(crate) use super::writer::RunSummary;
 
 /// Runs the daemon until `shutdown` completes. `token` is the API's bearer token.
 pub async fn run(

@@ -64,12 +64,12 @@ impl Live {
     /// The ingest status now: a copy (a poisoned lock still yields the last value written) with
     /// `seconds_since_last_block` filled in and `ready` turned off when that exceeds the
     /// staleness threshold.
-    pub fn ingest(&self) -> IngestStatus {
+    pub(crate) fn ingest(&self) -> IngestStatus {
         self.ingest_at(crate::model::time::now_ns())
     }
 
     /// [`Live::ingest`] at wall time `now_ns`.
-    pub fn ingest_at(&self, now_ns: i64) -> IngestStatus {
+    pub(crate) fn ingest_at(&self, now_ns: i64) -> IngestStatus {
         let mut s = match self.ingest.read() {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),
@@ -119,7 +119,7 @@ impl Live {
     }
 
     /// A copy of the current snapshot.
-    pub fn snapshot(&self) -> Option<IndicatorSnapshot> {
+    pub(crate) fn snapshot(&self) -> Option<IndicatorSnapshot> {
         match self.snapshot.read() {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),

@@ -11,7 +11,7 @@
 //!   the fleet's Prometheus metrics.
 
 pub mod api;
-pub mod central;
+pub(crate) mod central;
 pub mod ship;
 
 pub use central::{Central, EdgeStatus, ShipCounts, Shipment};

@@ -11,7 +11,7 @@
 pub mod import;
 pub mod mcap;
 pub mod proto;
-pub mod schema;
+pub(crate) mod schema;
 pub mod tcp;
 pub mod validate;
 

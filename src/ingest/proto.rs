@@ -113,7 +113,7 @@ pub enum BlockDecodeError {
 }
 
 /// Pack per-sample validity into the LSB-first bitmask; all-valid gives an empty mask.
-pub fn pack_validity(valid: &[bool]) -> Vec<u8> {
+pub(crate) fn pack_validity(valid: &[bool]) -> Vec<u8> {
     if valid.iter().all(|v| *v) {
         return Vec::new();
     }
@@ -127,7 +127,7 @@ pub fn pack_validity(valid: &[bool]) -> Vec<u8> {
 }
 
 /// Unpack an LSB-first bitmask of `n` samples (an empty mask means all valid).
-pub fn unpack_validity(mask: &[u8], n: usize) -> Option<Vec<bool>> {
+pub(crate) fn unpack_validity(mask: &[u8], n: usize) -> Option<Vec<bool>> {
     if mask.is_empty() {
         return Some(vec![true; n]);
     }

@@ -73,7 +73,7 @@ pub enum RefusalReason {
 
 impl RefusalReason {
     /// Every reason, in the order of the checks.
-    pub const ALL: [RefusalReason; 7] = [
+    pub(crate) const ALL: [RefusalReason; 7] = [
         RefusalReason::SampleRate,
         RefusalReason::Channels,
         RefusalReason::SampleCount,
@@ -84,7 +84,7 @@ impl RefusalReason {
     ];
 
     /// The reason as a metric label / JSON key.
-    pub fn as_str(self) -> &'static str {
+    pub(crate) fn as_str(self) -> &'static str {
         match self {
             RefusalReason::SampleRate => "sample_rate",
             RefusalReason::Channels => "channels",
@@ -119,7 +119,7 @@ pub struct RefusalCounts {
 
 impl RefusalCounts {
     /// Blocks refused for `reason` so far.
-    pub fn get(&self, reason: RefusalReason) -> u64 {
+    pub(crate) fn get(&self, reason: RefusalReason) -> u64 {
         self.counts[reason.index()].load(Ordering::Relaxed)
     }
 

@@ -19,7 +19,7 @@ mod alarms;
 mod calibrations;
 mod checkpoint;
 mod codec;
-pub mod lock;
+pub(crate) mod lock;
 mod outbox;
 mod resume;
 mod retention;
@@ -42,7 +42,7 @@ pub use codec::{SIGNALS_FORMAT, decode_signals, encode_signals};
 pub use lock::{DbLock, LockError};
 pub use outbox::{Delivery, NewOutbox, OutboxRow, OutboxStats};
 pub use ship::{SHIP_STREAMS, ShipBacklog, ShipMarks};
-pub use snapshots::IndicatorSnapshotRow;
+pub(crate) use snapshots::IndicatorSnapshotRow;
 pub use vehicles::{
     BatchCounts, Cursor, DayCount, IngestBatch, InsertCounts, Page, VehicleQuery, VehicleRow,
 };

@@ -126,7 +126,7 @@ impl Store {
     }
 
     /// The webhook notifications of alarm `id`, one per receiver and transition, oldest first.
-    pub async fn deliveries_for_alarm(&self, id: i64) -> Result<Vec<Delivery>, StoreError> {
+    pub(crate) async fn deliveries_for_alarm(&self, id: i64) -> Result<Vec<Delivery>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, receiver, created_ns, attempts, next_attempt_ns, delivered_ns, \
              last_error, last_status FROM webhook_outbox WHERE alarm_id = ? ORDER BY id",

@@ -127,7 +127,7 @@ async fn asset(Path(name): Path<String>, headers: HeaderMap) -> Response {
 
 /// The dashboard's routes: `/` (the page), `/dashboard` (→ `/`) and `/dashboard/{*file}`
 /// (its assets). They need no state, so they merge into any router.
-pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
+pub(crate) fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
     Router::new()
         .route("/", get(index))
         .route("/dashboard", get(|| async { Redirect::permanent("/") }))

@@ -14,18 +14,18 @@ use crate::store::{AlarmEventRow, AlarmFilter, AlarmRow, Delivery};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct AlarmsParams {
+pub(crate) struct AlarmsParams {
     pub state: Option<AlarmFilter>,
     pub limit: Option<u32>,
 }
 
 #[derive(Debug, Serialize)]
-pub struct AlarmList {
+pub(crate) struct AlarmList {
     pub items: Vec<AlarmRow>,
 }
 
 /// `GET /api/v1/alarms`
-pub async fn list(
+pub(crate) async fn list(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<AlarmsParams>,
 ) -> Result<Json<AlarmList>, ApiError> {
@@ -38,7 +38,7 @@ pub async fn list(
 }
 
 #[derive(Debug, Serialize)]
-pub struct AlarmDetail {
+pub(crate) struct AlarmDetail {
     pub alarm: AlarmRow,
     pub events: Vec<AlarmEventRow>,
     pub deliveries: Vec<Delivery>,
@@ -47,7 +47,7 @@ pub struct AlarmDetail {
 }
 
 /// `GET /api/v1/alarms/{id}`
-pub async fn one(
+pub(crate) async fn one(
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<AlarmDetail>, ApiError> {
@@ -78,10 +78,10 @@ struct AckBody {
 }
 
 /// Who acknowledges when the body names no one.
-pub const DEFAULT_ACK_BY: &str = "api";
+pub(crate) const DEFAULT_ACK_BY: &str = "api";
 
 /// `POST /api/v1/alarms/{id}/ack` (bearer token; body optional `{"by": "name"}`)
-pub async fn ack(
+pub(crate) async fn ack(
     _auth: Authorized,
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,

@@ -14,7 +14,7 @@ use crate::store::{CalibrationMeta, CalibrationRow};
 use crate::wim::calibrate::Calibration;
 
 /// `GET /api/v1/calibration`
-pub async fn active(State(st): State<AppState>) -> Result<Json<CalibrationRow>, ApiError> {
+pub(crate) async fn active(State(st): State<AppState>) -> Result<Json<CalibrationRow>, ApiError> {
     st.store
         .active_calibration()
         .await?
@@ -28,20 +28,20 @@ pub async fn active(State(st): State<AppState>) -> Result<Json<CalibrationRow>, 
 }
 
 #[derive(Debug, Serialize)]
-pub struct CalibrationList {
+pub(crate) struct CalibrationList {
     /// Newest first, without their data.
     pub items: Vec<CalibrationRow>,
 }
 
 /// `GET /api/v1/calibrations`
-pub async fn list(State(st): State<AppState>) -> Result<Json<CalibrationList>, ApiError> {
+pub(crate) async fn list(State(st): State<AppState>) -> Result<Json<CalibrationList>, ApiError> {
     Ok(Json(CalibrationList {
         items: st.store.list_calibrations().await?,
     }))
 }
 
 /// `GET /api/v1/calibrations/{id}`
-pub async fn one(
+pub(crate) async fn one(
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<CalibrationRow>, ApiError> {
@@ -54,14 +54,14 @@ pub async fn one(
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct UploadParams {
+pub(crate) struct UploadParams {
     #[serde(default)]
     pub activate: bool,
     pub label: Option<String>,
 }
 
 #[derive(Debug, Serialize)]
-pub struct Uploaded {
+pub(crate) struct Uploaded {
     pub id: i64,
     pub active: bool,
     pub label: String,
@@ -88,7 +88,7 @@ fn metadata(c: &Calibration) -> serde_json::Value {
 }
 
 /// `POST /api/v1/calibrations[?activate=true&label=...]` (bearer token; body = calibration JSON)
-pub async fn upload(
+pub(crate) async fn upload(
     _auth: Authorized,
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<UploadParams>,
@@ -155,13 +155,13 @@ pub async fn upload(
 }
 
 #[derive(Debug, Serialize)]
-pub struct Activated {
+pub(crate) struct Activated {
     pub id: i64,
     pub active: bool,
 }
 
 /// `POST /api/v1/calibrations/{id}/activate` (bearer token)
-pub async fn activate(
+pub(crate) async fn activate(
     _auth: Authorized,
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,

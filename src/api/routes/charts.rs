@@ -27,7 +27,7 @@ const NS: i64 = 1_000_000_000;
 /// Query of `GET /indicators/series`.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SeriesParams {
+pub(crate) struct SeriesParams {
     /// Statistic name (`strain_gvw`, …); default: the snapshot's first statistic.
     pub statistic: Option<Statistic>,
     #[serde(alias = "from_ns")]
@@ -40,7 +40,7 @@ pub struct SeriesParams {
 
 /// The history of one bin: one entry per stored snapshot that has the bin.
 #[derive(Debug, Default, Serialize)]
-pub struct BinSeries {
+pub(crate) struct BinSeries {
     pub bin: usize,
     pub lower_c: f64,
     pub upper_c: f64,
@@ -58,7 +58,7 @@ pub struct BinSeries {
 }
 
 #[derive(Debug, Serialize)]
-pub struct ChartSeries {
+pub(crate) struct ChartSeries {
     pub statistic: Option<Statistic>,
     /// Unit of the means and stds (`N` or `Hz`).
     pub unit: String,
@@ -78,7 +78,7 @@ fn defined(s: &Summary) -> (Option<f64>, Option<f64>) {
 /// `GET /api/v1/indicators/series`: per bin, the rolling mean and std and the baseline over the
 /// stored snapshot history. Without `from`, the last 24 h of data time before the newest
 /// snapshot.
-pub async fn series(
+pub(crate) async fn series(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<SeriesParams>,
 ) -> Result<Json<ChartSeries>, ApiError> {
@@ -154,7 +154,7 @@ pub async fn series(
 /// Which weight a histogram counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Weight {
+pub(crate) enum Weight {
     /// Classic strain B-WIM gross weight.
     #[default]
     Strain,
@@ -165,7 +165,7 @@ pub enum Weight {
 /// Query of `GET /vehicles/histogram`.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct HistogramParams {
+pub(crate) struct HistogramParams {
     #[serde(alias = "from_ns")]
     pub from: Option<String>,
     #[serde(alias = "to_ns")]
@@ -178,10 +178,10 @@ pub struct HistogramParams {
 }
 
 /// Most vehicles a histogram reads (the newest first).
-pub const HISTOGRAM_MAX_VEHICLES: usize = 100_000;
+pub(crate) const HISTOGRAM_MAX_VEHICLES: usize = 100_000;
 
 #[derive(Debug, Serialize)]
-pub struct GvwHistogram {
+pub(crate) struct GvwHistogram {
     pub weight: Weight,
     pub width_kn: f64,
     /// Bar edges, kN, from 0 up to the first multiple of the width above the heaviest vehicle;
@@ -198,7 +198,7 @@ pub struct GvwHistogram {
 
 /// `GET /api/v1/vehicles/histogram`: gross weights of the vehicles in a range, kN, counted into
 /// equal bars with the monitor's `count_into`.
-pub async fn histogram(
+pub(crate) async fn histogram(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<HistogramParams>,
 ) -> Result<Json<GvwHistogram>, ApiError> {
@@ -264,7 +264,7 @@ pub async fn histogram(
 
 /// The monitor's first-frequency indicator of one bin, for drawing over the scatter.
 #[derive(Debug, Serialize)]
-pub struct FrequencyBin {
+pub(crate) struct FrequencyBin {
     pub bin: usize,
     pub lower_c: f64,
     pub upper_c: f64,
@@ -276,7 +276,7 @@ pub struct FrequencyBin {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Frequencies {
+pub(crate) struct Frequencies {
     /// Per vehicle with both a deck temperature and a free-vibration frequency, oldest first.
     pub time_ns: Vec<i64>,
     pub temperature_c: Vec<f64>,
@@ -291,7 +291,7 @@ pub struct Frequencies {
 /// `GET /api/v1/vehicles/frequencies`: the first natural frequency of each vehicle's free
 /// vibration against deck temperature, its line fit, and the monitor's per-bin means. `limit`:
 /// the newest vehicles read (default 2,000, at most 20,000).
-pub async fn frequencies(
+pub(crate) async fn frequencies(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<RangeParams>,
 ) -> Result<Json<Frequencies>, ApiError> {

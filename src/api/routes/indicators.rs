@@ -31,17 +31,19 @@ async fn current(st: &AppState) -> Result<IndicatorSnapshot, ApiError> {
 }
 
 /// `GET /api/v1/indicators`
-pub async fn snapshot(State(st): State<AppState>) -> Result<Json<IndicatorSnapshot>, ApiError> {
+pub(crate) async fn snapshot(
+    State(st): State<AppState>,
+) -> Result<Json<IndicatorSnapshot>, ApiError> {
     Ok(Json(current(&st).await?))
 }
 
 #[derive(Debug, Serialize)]
-pub struct History {
+pub(crate) struct History {
     pub items: Vec<IndicatorSnapshotRow>,
 }
 
 /// `GET /api/v1/indicators/history`
-pub async fn history(
+pub(crate) async fn history(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<RangeParams>,
 ) -> Result<Json<History>, ApiError> {
@@ -55,14 +57,14 @@ pub async fn history(
 }
 
 #[derive(Debug, Serialize)]
-pub struct BinBounds {
+pub(crate) struct BinBounds {
     pub bin: usize,
     pub lower_c: f64,
     pub upper_c: f64,
 }
 
 #[derive(Debug, Serialize)]
-pub struct StatisticBins {
+pub(crate) struct StatisticBins {
     pub statistic: Statistic,
     pub unit: String,
     pub bins: Vec<BinIndicators>,
@@ -70,7 +72,7 @@ pub struct StatisticBins {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Bins {
+pub(crate) struct Bins {
     pub at_ns: Option<i64>,
     pub phase: Phase,
     /// `null` while equal-count edges are still being learnt.
@@ -80,7 +82,7 @@ pub struct Bins {
 }
 
 /// `GET /api/v1/bins`
-pub async fn bins(State(st): State<AppState>) -> Result<Json<Bins>, ApiError> {
+pub(crate) async fn bins(State(st): State<AppState>) -> Result<Json<Bins>, ApiError> {
     let s = current(&st).await?;
     let bins = s
         .bin_edges_c
@@ -115,7 +117,7 @@ pub async fn bins(State(st): State<AppState>) -> Result<Json<Bins>, ApiError> {
 }
 
 #[derive(Debug, Serialize)]
-pub struct BinBaseline {
+pub(crate) struct BinBaseline {
     pub bin: usize,
     pub lower_c: f64,
     pub upper_c: f64,
@@ -125,7 +127,7 @@ pub struct BinBaseline {
 }
 
 #[derive(Debug, Serialize)]
-pub struct StatisticBaselines {
+pub(crate) struct StatisticBaselines {
     pub statistic: Statistic,
     pub unit: String,
     pub bins: Vec<BinBaseline>,
@@ -133,7 +135,7 @@ pub struct StatisticBaselines {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Baselines {
+pub(crate) struct Baselines {
     pub at_ns: Option<i64>,
     pub phase: Phase,
     /// True when every baseline of every statistic is frozen.
@@ -142,7 +144,7 @@ pub struct Baselines {
 }
 
 /// `GET /api/v1/baselines`
-pub async fn baselines(State(st): State<AppState>) -> Result<Json<Baselines>, ApiError> {
+pub(crate) async fn baselines(State(st): State<AppState>) -> Result<Json<Baselines>, ApiError> {
     let s = current(&st).await?;
     let statistics: Vec<StatisticBaselines> = s
         .statistics

@@ -1,8 +1,8 @@
 //! The handlers, one file per resource family; `super::router` wires them to paths.
 
-pub mod alarms;
-pub mod calibration;
-pub mod charts;
-pub mod indicators;
-pub mod system;
-pub mod vehicles;
+pub(crate) mod alarms;
+pub(crate) mod calibration;
+pub(crate) mod charts;
+pub(crate) mod indicators;
+pub(crate) mod system;
+pub(crate) mod vehicles;

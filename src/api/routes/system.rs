@@ -14,13 +14,13 @@ use crate::model::time::now_ns;
 use crate::store::{AlarmFilter, VehicleQuery};
 
 #[derive(Debug, Serialize)]
-pub struct Health {
+pub(crate) struct Health {
     pub status: &'static str,
     pub version: &'static str,
 }
 
 /// `GET /api/v1/health`: 200 while the process serves.
-pub async fn health() -> Json<Health> {
+pub(crate) async fn health() -> Json<Health> {
     Json(Health {
         status: "ok",
         version: env!("CARGO_PKG_VERSION"),
@@ -28,7 +28,7 @@ pub async fn health() -> Json<Health> {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Ready {
+pub(crate) struct Ready {
     pub ready: bool,
     pub source: String,
     pub message: Option<String>,
@@ -36,7 +36,7 @@ pub struct Ready {
 
 /// `GET /api/v1/ready`: 200 when ingest is ready (the source delivering, its last block at most
 /// `stale_after_s` ago), else 503 with the reason.
-pub async fn ready(State(st): State<AppState>) -> Response {
+pub(crate) async fn ready(State(st): State<AppState>) -> Response {
     let s = st.live.ingest();
     if s.ready {
         Json(Ready {
@@ -57,12 +57,12 @@ pub async fn ready(State(st): State<AppState>) -> Response {
 }
 
 /// `GET /api/v1/site`
-pub async fn site(State(st): State<AppState>) -> Json<PublishedSite> {
+pub(crate) async fn site(State(st): State<AppState>) -> Json<PublishedSite> {
     Json(PublishedSite::clone(&st.published_site))
 }
 
 #[derive(Debug, Serialize)]
-pub struct Status {
+pub(crate) struct Status {
     pub site: String,
     pub now_ns: i64,
     pub ingest: IngestStatus,
@@ -73,7 +73,7 @@ pub struct Status {
 }
 
 /// `GET /api/v1/status`
-pub async fn status(State(st): State<AppState>) -> Result<Json<Status>, ApiError> {
+pub(crate) async fn status(State(st): State<AppState>) -> Result<Json<Status>, ApiError> {
     let open = st.store.alarms(AlarmFilter::Open, 10_000).await?.len();
     let last = st
         .store
@@ -98,7 +98,7 @@ pub async fn status(State(st): State<AppState>) -> Result<Json<Status>, ApiError
 
 /// `GET /metrics` (OpenMetrics text). Store-derived values are best effort: a store failure
 /// leaves them at their last value rather than failing the scrape.
-pub async fn metrics(State(st): State<AppState>) -> Response {
+pub(crate) async fn metrics(State(st): State<AppState>) -> Response {
     let open = match st.store.alarms(AlarmFilter::Open, 10_000).await {
         Ok(a) => Some(a.len() as i64),
         Err(e) => {
@@ -124,6 +124,6 @@ pub async fn metrics(State(st): State<AppState>) -> Response {
 }
 
 /// `GET /openapi.json`
-pub async fn openapi(State(st): State<AppState>) -> Json<serde_json::Value> {
+pub(crate) async fn openapi(State(st): State<AppState>) -> Json<serde_json::Value> {
     Json(crate::api::openapi::document(&st.config.external_url))
 }

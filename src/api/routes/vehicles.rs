@@ -17,11 +17,11 @@ use crate::model::{EventSignals, RejectedEvent};
 use crate::store::{Cursor, DayCount, VehicleQuery, VehicleRow};
 
 /// Largest page a client may ask for.
-pub const MAX_LIMIT: u32 = 1000;
+pub(crate) const MAX_LIMIT: u32 = 1000;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Order {
+pub(crate) enum Order {
     Asc,
     #[default]
     Desc,
@@ -29,7 +29,7 @@ pub enum Order {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Format {
+pub(crate) enum Format {
     Json,
     Csv,
 }
@@ -37,7 +37,7 @@ pub enum Format {
 /// Query parameters of `GET /vehicles`.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct VehiclesParams {
+pub(crate) struct VehiclesParams {
     #[serde(alias = "from_ns")]
     pub from: Option<String>,
     #[serde(alias = "to_ns")]
@@ -89,7 +89,7 @@ impl VehiclesParams {
 }
 
 /// `limit` within 1..=max (default `default`).
-pub fn check_limit(limit: Option<u32>, default: u32, max: u32) -> Result<u32, ApiError> {
+pub(crate) fn check_limit(limit: Option<u32>, default: u32, max: u32) -> Result<u32, ApiError> {
     match limit {
         None => Ok(default),
         Some(n) if (1..=max).contains(&n) => Ok(n),
@@ -102,7 +102,7 @@ pub fn check_limit(limit: Option<u32>, default: u32, max: u32) -> Result<u32, Ap
 
 /// One vehicle as the API shows it: the stored record plus the names of its warning flags.
 #[derive(Debug, Serialize)]
-pub struct VehicleView {
+pub(crate) struct VehicleView {
     #[serde(flatten)]
     pub vehicle: VehicleRow,
     pub axle_count: usize,
@@ -120,14 +120,14 @@ impl From<VehicleRow> for VehicleView {
 }
 
 #[derive(Debug, Serialize)]
-pub struct VehiclePage {
+pub(crate) struct VehiclePage {
     pub items: Vec<VehicleView>,
     /// Pass as `cursor` (with the same filters and order) for the next page; `null` at the end.
     pub next_cursor: Option<String>,
 }
 
 /// `GET /api/v1/vehicles`
-pub async fn list(
+pub(crate) async fn list(
     State(st): State<AppState>,
     headers: HeaderMap,
     ApiQuery(p): ApiQuery<VehiclesParams>,
@@ -161,7 +161,7 @@ pub async fn list(
 }
 
 /// The CSV header: units in the column names.
-pub const CSV_HEADER: &str = "id,time_ns,time_utc,lane,class,axle_count,speed_mps,speed_kmh,\
+pub(crate) const CSV_HEADER: &str = "id,time_ns,time_utc,lane,class,axle_count,speed_mps,speed_kmh,\
 temperature_c,strain_gvw_kn,strain_axle_loads_kn,acc_gvw_kn,acc_axle_loads_kn,spacings_m,\
 strain_reduced_chi2,free_vibration_hz,flags";
 
@@ -192,7 +192,7 @@ fn text(out: &mut String, s: &str) {
 
 /// Renders vehicles as CSV (RFC 4180, `\r\n` line ends, arrays as `;`-separated lists, NaN as an
 /// empty field).
-pub fn to_csv(items: &[VehicleRow]) -> String {
+pub(crate) fn to_csv(items: &[VehicleRow]) -> String {
     let mut out = String::with_capacity(200 * (items.len() + 1));
     out.push_str(CSV_HEADER);
     out.push_str("\r\n");
@@ -239,14 +239,14 @@ pub fn to_csv(items: &[VehicleRow]) -> String {
 }
 
 #[derive(Debug, Serialize)]
-pub struct VehicleDetail {
+pub(crate) struct VehicleDetail {
     pub vehicle: VehicleView,
     /// The event's signals, `null` when they were not stored.
     pub signals: Option<EventSignals>,
 }
 
 /// `GET /api/v1/vehicles/{id}`
-pub async fn one(
+pub(crate) async fn one(
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<VehicleDetail>, ApiError> {
@@ -263,7 +263,7 @@ pub async fn one(
 
 /// `GET /api/v1/vehicles/{id}/analysis`: the CWT, EMD and damage-location analysis of the
 /// vehicle's event (`docs/analysis.md`), the same as `bridgewatch analyze` writes as JSON.
-pub async fn analysis(
+pub(crate) async fn analysis(
     State(st): State<AppState>,
     ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<crate::analysis::EventAnalysis>, ApiError> {
@@ -291,7 +291,7 @@ pub async fn analysis(
 /// A `from`/`to` time range.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RangeParams {
+pub(crate) struct RangeParams {
     #[serde(alias = "from_ns")]
     pub from: Option<String>,
     #[serde(alias = "to_ns")]
@@ -300,13 +300,13 @@ pub struct RangeParams {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Counts {
+pub(crate) struct Counts {
     pub days: Vec<DayCount>,
     pub total: i64,
 }
 
 /// `GET /api/v1/vehicles/counts`
-pub async fn counts(
+pub(crate) async fn counts(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<RangeParams>,
 ) -> Result<Json<Counts>, ApiError> {
@@ -323,20 +323,20 @@ pub async fn counts(
 }
 
 #[derive(Debug, Serialize)]
-pub struct ReasonCount {
+pub(crate) struct ReasonCount {
     pub reason: String,
     pub count: i64,
 }
 
 #[derive(Debug, Serialize)]
-pub struct Rejected {
+pub(crate) struct Rejected {
     pub items: Vec<RejectedEvent>,
     /// All-time counts per reason.
     pub counts: Vec<ReasonCount>,
 }
 
 /// `GET /api/v1/rejected`
-pub async fn rejected(
+pub(crate) async fn rejected(
     State(st): State<AppState>,
     ApiQuery(p): ApiQuery<RangeParams>,
 ) -> Result<Json<Rejected>, ApiError> {

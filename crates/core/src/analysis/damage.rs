@@ -39,7 +39,7 @@
 //!    neighbours. The peak belongs to the first axle; with several axles each gives one and
 //!    the strongest wins (the caller knows the axle offsets).
 
-pub use crate::signal::stats::robust_sigma;
+pub(crate) use crate::signal::stats::robust_sigma;
 use serde::{Deserialize, Serialize};
 
 use super::{AnalysisError, Crossing};

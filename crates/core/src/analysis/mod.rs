@@ -11,9 +11,9 @@
 //! Pure like the numeric rooms: synchronous, deterministic, no I/O; built on `signal`.
 //! Algorithms, choices and the studies' numbers: `docs/analysis.md`.
 
-pub mod damage;
-pub mod frequency;
-pub mod site;
+pub(crate) mod damage;
+pub(crate) mod frequency;
+pub(crate) mod site;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -27,7 +27,7 @@ pub use site::analysis_for;
 
 /// Serde for `f64` fields that may hold NaN ("no value"): NaN is written as `null` (JSON has no
 /// NaN) and `null` reads back as NaN, so an [`EventAnalysis`] survives a JSON round trip.
-pub mod nan_as_null {
+pub(crate) mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -43,7 +43,7 @@ pub mod nan_as_null {
     }
 
     /// The same for a `Vec<f64>`.
-    pub mod vec {
+    pub(crate) mod vec {
         use serde::{Deserialize, Deserializer, Serializer, ser::SerializeSeq};
 
         pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {

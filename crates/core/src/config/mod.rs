@@ -10,21 +10,21 @@
 
 pub mod alert;
 pub mod daemon;
-pub mod file;
+pub(crate) mod file;
 pub mod import;
 pub mod monitor;
-pub mod quantity;
+pub(crate) mod quantity;
 pub mod simulator;
-pub mod wim;
+pub(crate) mod wim;
 
 use std::path::Path;
 
-pub use alert::AlertConfig;
-pub use daemon::DaemonConfig;
-pub use file::SiteFile;
-pub use monitor::MonitorConfig;
+pub(crate) use alert::AlertConfig;
+pub(crate) use daemon::DaemonConfig;
+pub(crate) use file::SiteFile;
+pub(crate) use monitor::MonitorConfig;
 pub use simulator::SimulatorConfig;
-pub use wim::WimConfig;
+pub(crate) use wim::WimConfig;
 
 /// A configuration error: every problem found, each with the field it is about.
 #[derive(Debug, thiserror::Error)]

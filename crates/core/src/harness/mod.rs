@@ -46,7 +46,7 @@ use crate::wim::cost323::{self, Criterion, EnvironmentalConditions, TestPlan};
 use crate::wim::evaluate::pair_by_lane_and_time;
 use crate::wim::{Calibration, WimEngine, WimError, WimOutput};
 
-pub use crate::wim::evaluate::MATCH_TOLERANCE_NS;
+pub(crate) use crate::wim::evaluate::MATCH_TOLERANCE_NS;
 
 #[cfg(test)]
 mod tests;

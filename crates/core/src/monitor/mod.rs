@@ -10,19 +10,19 @@
 //! time comes only from the records.
 
 pub mod alarms;
-pub mod bins;
+pub(crate) mod bins;
 pub mod indicators;
-pub mod population;
+pub(crate) mod population;
 pub mod stats;
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-pub use alarms::{AlarmEvent, AlarmInstance, AlarmState};
-pub use bins::TemperatureBins;
+pub(crate) use alarms::{AlarmEvent, AlarmInstance, AlarmState};
+pub(crate) use bins::TemperatureBins;
 pub use indicators::{BinIndicators, Histogram, TemperatureRegression};
-pub use population::RejectReason;
+pub(crate) use population::RejectReason;
 pub use stats::{RollingWindow, Summary, Welford};
 
 use crate::config::monitor::{

@@ -100,7 +100,12 @@ pub(crate) mod tests {
     use crate::model::WeighResult;
 
     /// A healthy-looking 5-axle record for tests.
-    pub fn record(time_ns: i64, temp: Option<f64>, steer_n: f64, gvw_n: f64) -> VehicleRecord {
+    pub(crate) fn record(
+        time_ns: i64,
+        temp: Option<f64>,
+        steer_n: f64,
+        gvw_n: f64,
+    ) -> VehicleRecord {
         let w = |gvw: f64| WeighResult {
             axle_loads_n: vec![steer_n, gvw * 0.25, gvw * 0.15, gvw * 0.15, gvw * 0.15],
             gvw_n: gvw,

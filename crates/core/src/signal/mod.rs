@@ -31,12 +31,12 @@ pub mod cwt;
 pub mod emd;
 pub mod filter;
 pub mod hilbert;
-pub mod modal;
-pub mod peaks;
+pub(crate) mod modal;
+pub(crate) mod peaks;
 pub mod savgol;
-pub mod special;
+pub(crate) mod special;
 pub mod spectrum;
-pub mod stats;
+pub(crate) mod stats;
 pub mod xcorr;
 
 use thiserror::Error;

@@ -228,7 +228,7 @@ pub fn mean_std(x: &[f64]) -> (f64, f64) {
     (m, v.sqrt())
 }
 
-pub use crate::monitor::stats::LineFit;
+pub(crate) use crate::monitor::stats::LineFit;
 
 /// The least-squares line through `(x, y)` ([`crate::monitor::stats::fit_line`]); NaN fields for
 /// fewer than two distinct x, so a study reports NaN rather than failing.

@@ -7,13 +7,13 @@
 //! disk and tests assert on its numbers. Studies may use both cores (scoped threads); results do
 //! not depend on the number of threads.
 
-pub mod bias;
+pub(crate) mod bias;
 pub mod chain;
 pub mod detection;
-pub mod feasibility;
-pub mod report;
-pub mod stiffness;
-pub mod temperature;
+pub(crate) mod feasibility;
+pub(crate) mod report;
+pub(crate) mod stiffness;
+pub(crate) mod temperature;
 pub mod year;
 
 use crate::config::Config;

@@ -18,7 +18,7 @@ pub mod beam;
 pub mod campaign;
 pub mod coupled;
 pub mod damage;
-pub mod environment;
+pub(crate) mod environment;
 pub mod integrate;
 pub mod logger;
 pub mod restraint;

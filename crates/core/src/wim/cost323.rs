@@ -190,7 +190,7 @@ pub fn classify(
     })
 }
 
-pub use crate::signal::special::{normal_cdf, student_t_quantile, student_t_sf};
+pub(crate) use crate::signal::special::{normal_cdf, student_t_quantile, student_t_sf};
 
 #[cfg(test)]
 mod tests {

@@ -14,27 +14,27 @@
 //! classes. The room is pure: synchronous, deterministic, no I/O. See docs/wim.md.
 
 pub mod accel;
-pub mod axles;
+pub(crate) mod axles;
 pub mod calibrate;
-pub mod calibration;
+pub(crate) mod calibration;
 pub mod campaign;
 pub mod cost323;
-pub mod engine;
+pub(crate) mod engine;
 pub mod evaluate;
-pub mod event;
-pub mod fadfit;
-pub mod flags;
-pub mod freevib;
-pub mod il;
+pub(crate) mod event;
+pub(crate) mod fadfit;
+pub(crate) mod flags;
+pub(crate) mod freevib;
+pub(crate) mod il;
 pub mod offset;
 pub mod reference;
 pub mod selfcal;
-pub mod speed;
-pub mod split;
+pub(crate) mod speed;
+pub(crate) mod split;
 /// Synthetic events with known answers, for tests and benchmarks (feature `testkit`).
 #[cfg(any(test, feature = "testkit"))]
 pub mod testkit;
-pub mod weigh;
+pub(crate) mod weigh;
 
 #[cfg(test)]
 mod tests;
