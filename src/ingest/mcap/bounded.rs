@@ -24,12 +24,12 @@ pub const MAX_RECORD_BYTES: u64 = 32 << 20;
 const ZSTD_WINDOW_LOG_MAX: u32 = 25;
 
 /// A little-endian cursor over a record body that never reads past its end.
-pub struct Cursor<'a> {
+pub struct ByteCursor<'a> {
     buf: &'a [u8],
     what: &'static str,
 }
 
-impl<'a> Cursor<'a> {
+impl<'a> ByteCursor<'a> {
     pub fn new(buf: &'a [u8], what: &'static str) -> Self {
         Self { buf, what }
     }
@@ -85,7 +85,7 @@ pub struct ChannelRec<'a> {
 
 /// Parse a Channel record body (id, schema id, topic, message encoding, metadata).
 pub fn channel(body: &[u8]) -> Result<ChannelRec<'_>, String> {
-    let mut c = Cursor::new(body, "channel record");
+    let mut c = ByteCursor::new(body, "channel record");
     let id = c.u16()?;
     let _schema_id = c.u16()?;
     let topic = c.string()?;
@@ -102,7 +102,7 @@ pub fn channel(body: &[u8]) -> Result<ChannelRec<'_>, String> {
 
 /// Check a Schema record body (id, name, encoding, data); the reader needs none of it.
 pub fn schema(body: &[u8]) -> Result<u16, String> {
-    let mut c = Cursor::new(body, "schema record");
+    let mut c = ByteCursor::new(body, "schema record");
     let id = c.u16()?;
     c.string()?;
     c.string()?;
@@ -120,7 +120,7 @@ pub struct MessageRec<'a> {
 
 /// Parse a Message record body (channel id, sequence, log time, publish time, data).
 pub fn message(body: &[u8]) -> Result<MessageRec<'_>, String> {
-    let mut c = Cursor::new(body, "message record");
+    let mut c = ByteCursor::new(body, "message record");
     let channel_id = c.u16()?;
     let _sequence = c.u32()?;
     let log_time = c.u64()?;
@@ -136,7 +136,7 @@ pub fn message(body: &[u8]) -> Result<MessageRec<'_>, String> {
 /// Allocates at most the declared `uncompressed_size` (≤ [`MAX_CHUNK_BYTES`]) plus the
 /// decompressor's state (its window is capped at the same size).
 pub fn chunk_records(body: &[u8]) -> Result<Vec<u8>, String> {
-    let mut c = Cursor::new(body, "chunk header");
+    let mut c = ByteCursor::new(body, "chunk header");
     let _start = c.u64()?;
     let _end = c.u64()?;
     let uncompressed_size = c.u64()?;
@@ -210,7 +210,7 @@ fn read_capped(
 /// Walk the records of an uncompressed chunk: `(opcode, body)` pairs, every length checked
 /// against what remains.
 pub fn walk(records: &[u8]) -> Result<Vec<(u8, &[u8])>, String> {
-    let mut c = Cursor::new(records, "chunk records");
+    let mut c = ByteCursor::new(records, "chunk records");
     let mut out = Vec::new();
     while !c.buf.is_empty() {
         let head = c.bytes(9).map_err(|_| {

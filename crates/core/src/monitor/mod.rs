@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 pub(crate) use alarms::{AlarmEvent, AlarmInstance, AlarmState};
 pub(crate) use bins::TemperatureBins;
 pub use indicators::{BinIndicators, Histogram, TemperatureRegression};
-pub(crate) use population::RejectReason;
+pub(crate) use population::ExclusionReason;
 pub use stats::{RollingWindow, Summary, Welford};
 
 use crate::config::monitor::{
@@ -119,7 +119,7 @@ pub struct StatisticState {
     /// Empty until the bin edges are known.
     pub bins: Vec<BinState>,
     pub accepted: u64,
-    pub rejected: BTreeMap<RejectReason, u64>,
+    pub rejected: BTreeMap<ExclusionReason, u64>,
 }
 
 /// A record held while equal-count edges are being learnt.
@@ -174,7 +174,7 @@ pub struct StatisticSnapshot {
     pub statistic: Statistic,
     pub unit: String,
     pub accepted: u64,
-    pub rejected: BTreeMap<RejectReason, u64>,
+    pub rejected: BTreeMap<ExclusionReason, u64>,
     pub bins: Vec<BinIndicators>,
     /// Std against bin mean temperature of the current windows.
     pub current_regression: Option<TemperatureRegression>,

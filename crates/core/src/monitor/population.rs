@@ -13,7 +13,7 @@ use crate::model::{VehicleRecord, WarningFlags};
 /// Why a record was not taken by a statistic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum RejectReason {
+pub enum ExclusionReason {
     Class,
     Speed,
     Gvw,
@@ -25,16 +25,16 @@ pub enum RejectReason {
     NonFinite,
 }
 
-impl RejectReason {
+impl ExclusionReason {
     pub fn name(self) -> &'static str {
         match self {
-            RejectReason::Class => "class",
-            RejectReason::Speed => "speed",
-            RejectReason::Gvw => "gvw",
-            RejectReason::MultiplePresence => "multiple_presence",
-            RejectReason::PoorFit => "poor_fit",
-            RejectReason::MissingValue => "missing_value",
-            RejectReason::NonFinite => "non_finite",
+            ExclusionReason::Class => "class",
+            ExclusionReason::Speed => "speed",
+            ExclusionReason::Gvw => "gvw",
+            ExclusionReason::MultiplePresence => "multiple_presence",
+            ExclusionReason::PoorFit => "poor_fit",
+            ExclusionReason::MissingValue => "missing_value",
+            ExclusionReason::NonFinite => "non_finite",
         }
     }
 }
@@ -57,39 +57,39 @@ pub fn admit(
     filter: &PopulationFilter,
     stat: Statistic,
     record: &VehicleRecord,
-) -> Result<f64, RejectReason> {
+) -> Result<f64, ExclusionReason> {
     if !filter.classes.is_empty() && !filter.classes.contains(&record.class) {
-        return Err(RejectReason::Class);
+        return Err(ExclusionReason::Class);
     }
     if filter.speed_min_mps.is_some() || filter.speed_max_mps.is_some() {
         let v = record.speed_mps;
         if !v.is_finite() {
-            return Err(RejectReason::NonFinite);
+            return Err(ExclusionReason::NonFinite);
         }
         if filter.speed_min_mps.is_some_and(|lo| v < lo)
             || filter.speed_max_mps.is_some_and(|hi| v > hi)
         {
-            return Err(RejectReason::Speed);
+            return Err(ExclusionReason::Speed);
         }
     }
     if filter.gvw_min_n.is_some() || filter.gvw_max_n.is_some() {
         let g = record.strain.gvw_n;
         if !g.is_finite() {
-            return Err(RejectReason::NonFinite);
+            return Err(ExclusionReason::NonFinite);
         }
         if filter.gvw_min_n.is_some_and(|lo| g < lo) || filter.gvw_max_n.is_some_and(|hi| g > hi) {
-            return Err(RejectReason::Gvw);
+            return Err(ExclusionReason::Gvw);
         }
     }
     if filter.single_presence && record.flags.has(WarningFlags::MULTIPLE_PRESENCE) {
-        return Err(RejectReason::MultiplePresence);
+        return Err(ExclusionReason::MultiplePresence);
     }
     if filter.reject_poor_fit && record.flags.has(WarningFlags::POOR_FIT) {
-        return Err(RejectReason::PoorFit);
+        return Err(ExclusionReason::PoorFit);
     }
-    let x = value_of(stat, record).ok_or(RejectReason::MissingValue)?;
+    let x = value_of(stat, record).ok_or(ExclusionReason::MissingValue)?;
     if !x.is_finite() {
-        return Err(RejectReason::NonFinite);
+        return Err(ExclusionReason::NonFinite);
     }
     Ok(x)
 }
@@ -138,25 +138,25 @@ pub(crate) mod tests {
         slow.speed_mps = 23.4;
         assert_eq!(
             admit(&f, Statistic::StrainGvw, &slow),
-            Err(RejectReason::Speed)
+            Err(ExclusionReason::Speed)
         );
         let mut rigid = r.clone();
         rigid.class = "12".into();
         assert_eq!(
             admit(&f, Statistic::StrainGvw, &rigid),
-            Err(RejectReason::Class)
+            Err(ExclusionReason::Class)
         );
         let mut multi = r.clone();
         multi.flags.set(WarningFlags::MULTIPLE_PRESENCE);
         assert_eq!(
             admit(&f, Statistic::StrainGvw, &multi),
-            Err(RejectReason::MultiplePresence)
+            Err(ExclusionReason::MultiplePresence)
         );
         let mut no_acc = r.clone();
         no_acc.acceleration = None;
         assert_eq!(
             admit(&f, Statistic::AccelerationGvw, &no_acc),
-            Err(RejectReason::MissingValue)
+            Err(ExclusionReason::MissingValue)
         );
         // GVW window of seed-000: 15.75–16.75 t → 154.455–164.261 kN.
         let g = PopulationFilter::seed000_field_with_gvw();
@@ -164,7 +164,7 @@ pub(crate) mod tests {
         let heavy = record(0, Some(20.0), 60e3, 165e3);
         assert_eq!(
             admit(&g, Statistic::StrainGvw, &heavy),
-            Err(RejectReason::Gvw)
+            Err(ExclusionReason::Gvw)
         );
     }
 }

@@ -110,7 +110,7 @@ fn equal_count_bins_are_learnt_then_the_baseline_freezes() {
     // The rigid trucks were rejected by class, counted per statistic.
     let rejected = snap.statistics[0]
         .rejected
-        .get(&RejectReason::Class)
+        .get(&ExclusionReason::Class)
         .copied();
     assert_eq!(rejected, Some(tr.i as u64 / 37));
 }
