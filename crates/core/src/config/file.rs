@@ -2,7 +2,7 @@
 
 use super::quantity::{Dimension, Quantity};
 use super::{
-    Bridge, Channel, ChannelKind, ChannelRole, Config, Lane, SimulatorConfig, Site,
+    Bridge, Channel, ChannelKind, ChannelRole, Config, FadSource, Lane, SimulatorConfig, Site,
     TemperatureSensor, TravelDirection,
 };
 use serde::{Deserialize, Serialize};
@@ -85,6 +85,19 @@ pub struct LaneSection {
     pub name: Option<String>,
     pub y: Quantity,
     pub direction: TravelDirection,
+    /// Where the lane's axle detectors come from: `"own"` (default: its two FAD channels), a
+    /// neighbouring lane's id (`fad = 2`: that lane's FAD pair), or `"none"` (two of its
+    /// weighing gauges at different x detect the axles from their own peaks).
+    #[serde(default)]
+    pub fad: Option<FadSpec>,
+}
+
+/// The `fad` key of a lane as written: a lane id or a word.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum FadSpec {
+    Lane(u8),
+    Word(String),
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -97,6 +110,10 @@ pub struct ChannelSection {
     pub role: ChannelRole,
     #[serde(default)]
     pub lane: Option<u8>,
+    /// Every lane a weighing channel serves (`lanes = [1, 2]`: a mid-span gauge of a slab sees
+    /// both); instead of `lane`.
+    #[serde(default)]
+    pub lanes: Option<Vec<u8>>,
     pub x: Quantity,
     pub y: Quantity,
     pub units: String,
@@ -315,15 +332,45 @@ impl SiteFile {
                     f64::NAN
                 }
             };
-            if let Some(l) = ch.lane
-                && !self.lanes.iter().any(|lane| lane.id == l)
-            {
-                p.push(&format!("{path}.lane"), format!("unknown lane {l}"));
+            let served: Vec<u8> = match (ch.lane, &ch.lanes) {
+                (Some(_), Some(_)) => {
+                    p.push(
+                        &format!("{path}.lanes"),
+                        "`lane` and `lanes` both given: use `lanes = [..]` alone for a channel \
+                         serving several lanes",
+                    );
+                    Vec::new()
+                }
+                (Some(l), None) => vec![l],
+                (None, Some(ls)) => ls.clone(),
+                (None, None) => Vec::new(),
+            };
+            let key = if ch.lanes.is_some() { "lanes" } else { "lane" };
+            for (j, l) in served.iter().enumerate() {
+                if !self.lanes.iter().any(|lane| lane.id == *l) {
+                    p.push(&format!("{path}.{key}"), format!("unknown lane {l}"));
+                }
+                if served[..j].contains(l) {
+                    p.push(&format!("{path}.lanes"), format!("lane {l} listed twice"));
+                }
             }
-            if ch.role != ChannelRole::Monitor && ch.lane.is_none() {
+            if ch.lanes.as_ref().is_some_and(|ls| ls.is_empty()) {
+                p.push(&format!("{path}.lanes"), "an empty list: name at least one lane");
+            }
+            if ch.role != ChannelRole::Monitor && ch.lane.is_none() && ch.lanes.is_none() {
                 p.push(
                     &format!("{path}.lane"),
                     format!("a {:?} channel needs a lane", ch.role),
+                );
+            }
+            if ch.role != ChannelRole::Weighing && served.len() > 1 {
+                p.push(
+                    &format!("{path}.lanes"),
+                    format!(
+                        "only a weighing channel may serve several lanes; a {:?} channel \
+                         belongs to one (another lane uses a FAD pair with its `fad = <lane>`)",
+                        ch.role
+                    ),
                 );
             }
             if ch.role == ChannelRole::Fad && ch.kind != ChannelKind::Strain {
@@ -337,7 +384,8 @@ impl SiteFile {
                 name: ch.name.clone().unwrap_or_else(|| format!("ch{}", ch.id)),
                 kind: ch.kind,
                 role: ch.role,
-                lane: ch.lane,
+                lane: served.first().copied(),
+                lanes: served,
                 x_m: x,
                 y_m: y,
                 scale_to_si: scale,
@@ -365,22 +413,104 @@ impl SiteFile {
                     format!("lane off the bridge: y = {y} m is outside 0..{width_m} m"),
                 );
             }
-            let mine = |role| {
-                channels
-                    .iter()
-                    .filter(move |c| c.lane == Some(l.id) && c.role == role)
-            };
-            let weighing: Vec<u16> = mine(ChannelRole::Weighing).map(|c| c.id).collect();
+            let weighing: Vec<u16> = channels
+                .iter()
+                .filter(|c| c.role == ChannelRole::Weighing && c.lanes.contains(&l.id))
+                .map(|c| c.id)
+                .collect();
             if weighing.is_empty() {
                 p.push(&path, "needs at least one weighing channel");
             }
-            let mut fad: Vec<&Channel> = mine(ChannelRole::Fad).collect();
-            if fad.len() != 2 {
-                p.push(
-                    &path,
-                    format!("needs exactly two FAD channels, found {}", fad.len()),
-                );
-            }
+            let own_fads = |id: u8| -> Vec<&Channel> {
+                channels
+                    .iter()
+                    .filter(|c| c.role == ChannelRole::Fad && c.lane == Some(id))
+                    .collect()
+            };
+            let source = match &l.fad {
+                None => FadSource::Own,
+                Some(FadSpec::Word(w)) if w == "own" => FadSource::Own,
+                Some(FadSpec::Word(w)) if w == "none" => FadSource::WeighingGauges,
+                Some(FadSpec::Lane(n)) => FadSource::Lane(*n),
+                Some(FadSpec::Word(w)) => {
+                    p.push(
+                        &format!("{path}.fad"),
+                        format!("'{w}' is not \"own\", \"none\" or a lane id"),
+                    );
+                    FadSource::Own
+                }
+            };
+            let mine = own_fads(l.id);
+            let mut fad: Vec<&Channel> = match source {
+                FadSource::Own => {
+                    if mine.len() != 2 {
+                        p.push(
+                            &path,
+                            format!(
+                                "needs exactly two FAD channels, found {} (a lane without its \
+                                 own may set `fad = <lane>` to use a neighbour's, or \
+                                 `fad = \"none\"`)",
+                                mine.len()
+                            ),
+                        );
+                    }
+                    mine
+                }
+                FadSource::Lane(n) => {
+                    if !mine.is_empty() {
+                        p.push(
+                            &format!("{path}.fad"),
+                            format!(
+                                "fad = {n} conflicts with the lane's own FAD channels {:?}: \
+                                 give one or the other",
+                                mine.iter().map(|c| c.id).collect::<Vec<_>>()
+                            ),
+                        );
+                    }
+                    let theirs = own_fads(n);
+                    if n == l.id {
+                        p.push(&format!("{path}.fad"), "names the lane itself");
+                    } else if !self.lanes.iter().any(|o| o.id == n) {
+                        p.push(&format!("{path}.fad"), format!("unknown lane {n}"));
+                    } else if theirs.len() != 2 {
+                        p.push(
+                            &format!("{path}.fad"),
+                            format!(
+                                "lane {n} has {} FAD channels of its own, not a pair to share",
+                                theirs.len()
+                            ),
+                        );
+                    }
+                    theirs
+                }
+                FadSource::WeighingGauges => {
+                    if !mine.is_empty() {
+                        p.push(
+                            &format!("{path}.fad"),
+                            "\"none\" conflicts with the lane's own FAD channels",
+                        );
+                    }
+                    // The two strain gauges furthest apart along the bridge.
+                    let gauges: Vec<&Channel> = channels
+                        .iter()
+                        .filter(|c| weighing.contains(&c.id) && c.kind == ChannelKind::Strain)
+                        .collect();
+                    let lo = gauges.iter().min_by(|a, b| a.x_m.total_cmp(&b.x_m));
+                    let hi = gauges.iter().max_by(|a, b| a.x_m.total_cmp(&b.x_m));
+                    match (lo, hi) {
+                        (Some(a), Some(b)) if (b.x_m - a.x_m).abs() >= 0.1 => vec![*a, *b],
+                        _ => {
+                            p.push(
+                                &format!("{path}.fad"),
+                                "\"none\" needs strain weighing gauges at two positions at \
+                                 least 0.1 m apart along the bridge (their peaks give the axles \
+                                 and the speed)",
+                            );
+                            Vec::new()
+                        }
+                    }
+                }
+            };
             fad.sort_by(|a, b| a.x_m.total_cmp(&b.x_m));
             if l.direction == TravelDirection::Decreasing {
                 fad.reverse();
@@ -401,6 +531,7 @@ impl SiteFile {
                     fad.first().map_or(0, |c| c.id),
                     fad.get(1).map_or(0, |c| c.id),
                 ],
+                fad_source: source,
             });
         }
 
@@ -414,13 +545,19 @@ impl SiteFile {
         }
         let max_age = p.positive("temperature.max_age", &t.max_age, Dimension::Time);
 
-        // simulator
-        for msg in self.simulator.validate(&channels) {
+        // simulator: the lane shares default to the lane count (`default_lane_shares`).
+        let mut simulator = self.simulator.clone();
+        if simulator.traffic.lane_shares.is_empty() {
+            simulator.traffic.lane_shares =
+                super::simulator::default_lane_shares(self.lanes.len());
+        }
+        for msg in simulator.validate(&channels) {
             p.push("simulator", msg);
         }
         for msg in self.wim.validate() {
             p.0.push(msg);
         }
+        let wim = self.wim.for_site(&lanes, &channels, &mut p.0);
         for msg in self.alert.validate() {
             p.0.push(msg);
         }
@@ -462,11 +599,11 @@ impl SiteFile {
                 name: t.name.clone().unwrap_or_else(|| "deck temperature".into()),
                 max_age_s: max_age,
             },
-            wim: self.wim.clone(),
+            wim,
         };
         Ok(Config {
             site,
-            simulator: self.simulator.clone(),
+            simulator,
             monitor: self.monitor.clone(),
             alert: self.alert.clone(),
             daemon: self.daemon.clone(),

@@ -118,6 +118,26 @@ impl Bridge {
     }
 }
 
+/// Where a lane's axle detectors come from (the lane's `fad` key).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FadSource {
+    /// Its own pair of FAD channels (`fad = "own"`, the default).
+    #[default]
+    Own,
+    /// The FAD pair of a neighbouring lane (`fad = 2`).
+    Lane(u8),
+    /// No FAD: two of its weighing gauges, at different positions along the bridge, detect the
+    /// axles from their own peaks (`fad = "none"`).
+    WeighingGauges,
+}
+
+impl FadSource {
+    fn is_own(&self) -> bool {
+        *self == FadSource::Own
+    }
+}
+
 /// A validated lane.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Lane {
@@ -126,10 +146,17 @@ pub struct Lane {
     /// Transverse position of the lane centreline from the deck edge, m.
     pub y_m: f64,
     pub direction: TravelDirection,
-    /// Channels of this lane used for weighing (in site order).
+    /// Channels serving this lane used for weighing (in site order); a channel with
+    /// `lanes = [1, 2]` is in both lanes' lists.
     pub weighing_channels: Vec<u16>,
-    /// The lane's two FAD channels, upstream first in the travel direction.
+    /// The two channels that detect the lane's axles and give its speed, upstream first in the
+    /// lane's travel direction: its own FADs, a neighbour's, or two of its weighing gauges
+    /// (`fad_source`).
     pub fad_channels: [u16; 2],
+    /// Where `fad_channels` come from (left out of the published site when they are the lane's
+    /// own).
+    #[serde(skip_serializing_if = "FadSource::is_own")]
+    pub fad_source: FadSource,
 }
 
 /// A validated sensor channel.
@@ -139,7 +166,12 @@ pub struct Channel {
     pub name: String,
     pub kind: ChannelKind,
     pub role: ChannelRole,
+    /// The (first) lane the channel serves.
     pub lane: Option<u8>,
+    /// Every lane the channel serves (`lane = 1` or `lanes = [1, 2]`), in the file's order;
+    /// left out of the published site when it is at most `lane`.
+    #[serde(skip_serializing_if = "one_lane_at_most")]
+    pub lanes: Vec<u8>,
     /// Longitudinal position from the start of the first span, m.
     pub x_m: f64,
     /// Transverse position from the deck edge, m.
@@ -148,6 +180,10 @@ pub struct Channel {
     pub scale_to_si: f64,
     /// Logger units as written in the file.
     pub units: String,
+}
+
+fn one_lane_at_most(lanes: &[u8]) -> bool {
+    lanes.len() <= 1
 }
 
 /// The internal deck temperature sensor.

@@ -230,7 +230,7 @@ impl SimulatorConfig {
                 s.fad_kernel_width_m
             ));
         }
-        let mut lanes: Vec<u8> = channels.iter().filter_map(|c| c.lane).collect();
+        let mut lanes: Vec<u8> = channels.iter().flat_map(|c| c.lanes.iter().copied()).collect();
         lanes.sort_unstable();
         lanes.dedup();
         self.traffic.validate(lanes.len(), &mut out);
@@ -426,6 +426,11 @@ pub struct SensorModelConfig {
     pub fad_local_strain_per_n: f64,
     /// Transverse spread of a lane's load across the deck (standard deviation), m.
     pub transverse_spread_m: f64,
+    /// How a FAD gauge's local response to a wheel fades with the transverse distance of the
+    /// wheel's lane from the gauge's own lane (Gaussian standard deviation), m: what a lane that
+    /// borrows a neighbour's FAD pair (`fad = <lane>`) sees on it. Its own lane's wheels give
+    /// the full local peak, as before.
+    pub fad_transverse_spread_m: f64,
 }
 
 impl Default for SensorModelConfig {
@@ -439,7 +444,18 @@ impl Default for SensorModelConfig {
             fad_kernel_width_m: 0.15,
             fad_local_strain_per_n: 4e-10,
             transverse_spread_m: 1.5,
+            fad_transverse_spread_m: 1.5,
         }
+    }
+}
+
+/// The lane shares of a site file that gives none: two lanes share as at Šentvid (0.8 slow lane,
+/// 0.2 fast lane, as the default site always did); any other count shares equally (one lane: 1).
+pub fn default_lane_shares(n_lanes: usize) -> Vec<f64> {
+    match n_lanes {
+        2 => vec![0.8, 0.2],
+        0 => Vec::new(),
+        n => vec![1.0 / n as f64; n],
     }
 }
 
@@ -449,7 +465,9 @@ impl Default for SensorModelConfig {
 pub struct TrafficConfig {
     /// Mean heavy vehicles per day over both lanes (Šentvid 2014: 398,445 a year ≈ 1,090 a day).
     pub vehicles_per_day: f64,
-    /// Share of vehicles in each lane, by lane order in the site file.
+    /// Share of vehicles in each lane, by lane order in the site file. Empty (left out of the
+    /// file): [`default_lane_shares`] for the lane count (two lanes: the Šentvid 0.8/0.2); the
+    /// site file's validation writes them in.
     pub lane_shares: Vec<f64>,
     /// Relative flow in each hour of the day (24 values, hour 0 = 00:00–01:00 of the simulation
     /// clock, UTC; normalised).
@@ -482,7 +500,7 @@ impl Default for TrafficConfig {
     fn default() -> Self {
         Self {
             vehicles_per_day: 1090.0,
-            lane_shares: vec![0.8, 0.2],
+            lane_shares: Vec::new(),
             hourly_profile: vec![
                 0.3, 0.25, 0.25, 0.3, 0.5, 0.9, 1.3, 1.5, 1.5, 1.45, 1.4, 1.4, 1.35, 1.4, 1.4,
                 1.35, 1.3, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4, 0.35,
@@ -529,7 +547,7 @@ impl TrafficConfig {
                 self.vehicles_per_day
             ));
         }
-        if self.lane_shares.len() != n_lanes {
+        if !self.lane_shares.is_empty() && self.lane_shares.len() != n_lanes {
             out.push(format!(
                 "traffic.lane_shares needs one share per lane ({n_lanes}), got {}",
                 self.lane_shares.len()

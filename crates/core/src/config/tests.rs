@@ -177,3 +177,114 @@ fn the_published_site_keeps_its_fields_in_order() {
     let value: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(value.as_object().unwrap().len(), keys.len(), "{json}");
 }
+
+/// The default site's text with lane 2's FAD channels (15, 16) turned into monitor channels.
+fn lane_2_without_fads(fad: &str) -> String {
+    default_text()
+        .replacen("role = \"fad\"\nlane = 2", "role = \"monitor\"", 2)
+        .replacen(
+            "y = \"5.75 m\"\ndirection = \"increasing\"",
+            &format!("y = \"5.75 m\"\ndirection = \"increasing\"\nfad = {fad}"),
+            1,
+        )
+}
+
+#[test]
+fn a_one_lane_site_without_simulator_or_wim_sections_loads() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/one-lane.toml");
+    let c = Config::load(path).unwrap();
+    assert_eq!(c.site.lanes.len(), 1);
+    assert_eq!(c.site.lanes[0].weighing_channels, vec![1, 2, 3, 4, 5, 6]);
+    assert_eq!(c.site.lanes[0].fad_channels, [7, 8]);
+    // The simulator's default lane split follows the lane count; the default acceleration
+    // source keeps lane 1's gauge 6 and drops lane 2's (no such lane).
+    assert_eq!(c.simulator.traffic.lane_shares, vec![1.0]);
+    assert_eq!(c.site.wim.accel_sources.len(), 1);
+    assert_eq!(c.site.wim.accel_sources[0].channel, 6);
+    // The default site keeps the Šentvid split and both sources.
+    let d = Config::default_config();
+    assert_eq!(d.simulator.traffic.lane_shares, vec![0.8, 0.2]);
+    assert_eq!(d.site.wim.accel_sources.len(), 2);
+    // Written shares must still fit the lane count.
+    let bad = std::fs::read_to_string(path).unwrap() + "\n[simulator.traffic]\nlane_shares = [0.5, 0.5]\n";
+    let p = problems(&bad);
+    assert!(p.iter().any(|m| m.contains("one share per lane (1)")), "{p:?}");
+}
+
+#[test]
+fn the_four_lane_site_orders_each_fad_pair_in_its_own_direction() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/four-lane.toml");
+    let c = Config::load(path).unwrap();
+    let s = &c.site;
+    assert_eq!(s.lanes.len(), 4);
+    assert_eq!(c.simulator.traffic.lane_shares, vec![0.25; 4]);
+    for l in &s.lanes {
+        let [a, b] = l.fad_channels.map(|id| s.channel(id).unwrap().x_m);
+        match l.direction {
+            TravelDirection::Increasing => assert_eq!((a, b), (1.5, 4.5)),
+            TravelDirection::Decreasing => assert_eq!((a, b), (4.5, 1.5)),
+        }
+        assert_eq!(l.weighing_channels.len(), 4);
+    }
+    // The Šentvid acceleration sources name channels that are not these lanes' gauges.
+    assert!(s.wim.accel_sources.is_empty());
+}
+
+#[test]
+fn a_lane_may_borrow_a_neighbours_fads_or_use_its_weighing_gauges() {
+    let c = Config::from_toml(&lane_2_without_fads("1"), "t.toml").unwrap();
+    assert_eq!(c.site.lanes[1].fad_channels, [7, 8]);
+    assert_eq!(c.site.lanes[1].fad_source, FadSource::Lane(1));
+    // Without FADs, the lane's gauges must be at two positions along the bridge.
+    let p = problems(&lane_2_without_fads("\"none\""));
+    assert!(
+        p.iter()
+            .any(|m| m.contains("lane[1] (id 2).fad") && m.contains("two positions")),
+        "{p:?}"
+    );
+    let moved = lane_2_without_fads("\"none\"").replacen(
+        "x = \"3.0 m\"\ny = \"4.25 m\"",
+        "x = \"1.5 m\"\ny = \"4.25 m\"",
+        1,
+    );
+    let c = Config::from_toml(&moved, "t.toml").unwrap();
+    assert_eq!(c.site.lanes[1].fad_channels, [9, 14]);
+    assert_eq!(c.site.lanes[1].fad_source, FadSource::WeighingGauges);
+    // Conflicts and typos are named.
+    let both = default_text().replacen(
+        "y = \"5.75 m\"\ndirection = \"increasing\"",
+        "y = \"5.75 m\"\ndirection = \"increasing\"\nfad = 1",
+        1,
+    );
+    let p = problems(&both);
+    assert!(
+        p.iter()
+            .any(|m| m.contains("fad = 1 conflicts with the lane's own FAD channels [15, 16]")),
+        "{p:?}"
+    );
+    let p = problems(&lane_2_without_fads("\"nope\""));
+    assert!(p.iter().any(|m| m.contains("'nope'")), "{p:?}");
+    let p = problems(&lane_2_without_fads("3"));
+    assert!(p.iter().any(|m| m.contains("unknown lane 3")), "{p:?}");
+    // Still no FAD and no `fad` key: the message says what may be done.
+    let p = problems(&default_text().replacen("role = \"fad\"\nlane = 2", "role = \"monitor\"", 2));
+    assert!(p.iter().any(|m| m.contains("found 0") && m.contains("fad = <lane>")), "{p:?}");
+}
+
+#[test]
+fn a_weighing_channel_may_serve_several_lanes_a_fad_only_one() {
+    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlanes = [1, 2]", 1);
+    let c = Config::from_toml(&t, "t.toml").unwrap();
+    assert_eq!(c.site.lanes[0].weighing_channels, vec![1, 2, 3, 4, 5, 6, 9]);
+    assert_eq!(c.site.lanes[1].weighing_channels, vec![9, 10, 11, 12, 13, 14]);
+    assert_eq!(c.site.channel(9).unwrap().lanes, vec![1, 2]);
+    let json = serde_json::to_string(&c.published_site()).unwrap();
+    assert!(json.contains("\"lanes\":[1,2]"), "{json}");
+    // `lane` and `lanes` together, a FAD in two lanes, an unknown lane in the list.
+    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlane = 2\nlanes = [2]", 1);
+    assert!(problems(&t).iter().any(|m| m.contains("id 9).lanes") && m.contains("both given")));
+    let t = default_text().replacen("role = \"fad\"\nlane = 2", "role = \"fad\"\nlanes = [1, 2]", 1);
+    assert!(problems(&t).iter().any(|m| m.contains("id 15).lanes") && m.contains("only a weighing channel")));
+    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlanes = [2, 5]", 1);
+    assert!(problems(&t).iter().any(|m| m.contains("id 9).lanes: unknown lane 5")));
+}

@@ -97,6 +97,16 @@ pub struct WimConfig {
     /// Calibration trucks per speed band of the acceleration line (bands overlap by half;
     /// fewer than two bands' worth of trucks, or 0: one line for all speeds).
     pub accel_band_trucks: usize,
+    /// Weighing gauges shared by several lanes, before a calibration has measured each gauge's
+    /// share of each lane's load: the prior share of a gauge at transverse distance d from the
+    /// lane's centreline, exp(−d²/2b²) with b this, normalised over the lane's gauges, m. The
+    /// calibration replaces it with the measured shares (`wim::calibrate::transverse_shares`).
+    pub transverse_spread_m: f64,
+    /// Lanes that share weighing gauges are separated sample by sample by the least-squares
+    /// solve of the gauges' readings on the lanes' shares; above this condition number of the
+    /// share matrix the lanes cannot be told apart and an event that overlaps one on a lane
+    /// sharing its gauges is refused (`weigh_failed`, the detail says so).
+    pub transverse_condition_max: f64,
 }
 
 impl Default for WimConfig {
@@ -141,6 +151,8 @@ impl Default for WimConfig {
             ghost_axle_k_se: 2.0,
             fad_kernel_width_m: 0.15,
             accel_band_trucks: 4,
+            transverse_spread_m: 1.5,
+            transverse_condition_max: 30.0,
         }
     }
 }
@@ -164,6 +176,8 @@ impl WimConfig {
             ("overload_gvw_n", self.overload_gvw_n),
             ("poor_fit_ratio", self.poor_fit_ratio),
             ("fad_kernel_width_m", self.fad_kernel_width_m),
+            ("transverse_spread_m", self.transverse_spread_m),
+            ("transverse_condition_max", self.transverse_condition_max),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -249,6 +263,55 @@ impl WimConfig {
             ));
         }
         p
+    }
+}
+
+impl WimConfig {
+    /// The section fitted to a validated site's `lanes` and `channels`. `accel_sources` as
+    /// written must name the site's lanes and channels (problems into `out`); left at its
+    /// default (the Šentvid layout: lane 1 on channel 6, lane 2 on channel 14) it keeps only the
+    /// entries whose lane exists and whose channel is one of that lane's strain weighing
+    /// channels or an acceleration channel, so a one-lane or a four-lane site needs no `[wim]`.
+    pub fn for_site(
+        &self,
+        lanes: &[super::Lane],
+        channels: &[super::Channel],
+        out: &mut Vec<String>,
+    ) -> WimConfig {
+        use super::{ChannelKind, ChannelRole};
+        let mut cfg = self.clone();
+        let fits = |a: &AccelSource| {
+            let ch = channels.iter().find(|c| c.id == a.channel);
+            lanes.iter().any(|l| l.id == a.lane)
+                && ch.is_some_and(|c| {
+                    c.kind == ChannelKind::Acceleration
+                        || (c.kind == ChannelKind::Strain
+                            && c.role == ChannelRole::Weighing
+                            && c.lanes.contains(&a.lane))
+                })
+        };
+        if self.accel_sources == WimConfig::default().accel_sources {
+            cfg.accel_sources.retain(fits);
+        } else {
+            for (k, a) in self.accel_sources.iter().enumerate() {
+                if !lanes.iter().any(|l| l.id == a.lane) {
+                    out.push(format!("wim.accel_sources[{k}].lane: unknown lane {}", a.lane));
+                }
+                match channels.iter().find(|c| c.id == a.channel) {
+                    None => out.push(format!(
+                        "wim.accel_sources[{k}].channel: unknown channel {}",
+                        a.channel
+                    )),
+                    Some(c) if c.kind == ChannelKind::Deflection => out.push(format!(
+                        "wim.accel_sources[{k}].channel: channel {} is a deflection channel \
+                         (a strain or an acceleration channel is needed)",
+                        a.channel
+                    )),
+                    Some(_) => {}
+                }
+            }
+        }
+        cfg
     }
 }
 

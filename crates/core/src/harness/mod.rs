@@ -38,7 +38,9 @@ use crate::vbi::beam::Beam;
 use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::calibration_run;
-use crate::wim::calibrate::{CalibrationMethod, TruckPass, fit_lines, speed_calibration};
+use crate::wim::calibrate::{
+    CalibrationMethod, PassSpan, TruckPass, fit_lines, speed_calibration, transverse_shares,
+};
 use crate::wim::campaign::{
     Campaign, CampaignClasses, CampaignReport, PassErrors, PassReport, Selected,
 };
@@ -224,19 +226,43 @@ pub fn calibrate(
     created: &str,
 ) -> Result<Calibration, WimError> {
     let first = weigh(site, None, blocks, Signals::Drop)?;
+    let usable: Vec<&VehicleRecord> = match_truth(&first.records, truths)
+        .into_iter()
+        .map(|(r, t)| (&first.records[r], &truths[t]))
+        .filter(|(r, t)| r.axle_count() == t.axle_loads_n.len())
+        .map(|(r, _)| r)
+        .collect();
     let ratios: Vec<(u8, f64)> = match_truth(&first.records, truths)
         .into_iter()
         .map(|(r, t)| (&first.records[r], &truths[t]))
         .filter(|(r, t)| r.axle_count() == t.axle_loads_n.len())
         .map(|(r, t)| (r.lane, t.speed_mps / r.speed_mps))
         .collect();
-    let speed = speed_calibration(site, &ratios, method, created)?;
+    let mut speed = speed_calibration(site, &ratios, method, created)?;
+    with_transverse(site, blocks, &usable, &mut speed);
     let second = weigh(site, Some(speed.clone()), blocks, Signals::Keep)?;
     let passes: Vec<TruckPass> = match_truth(&second.records, truths)
         .into_iter()
         .map(|(r, t)| TruckPass::of_truth(&second.records[r], &second.signals[r], &truths[t]))
         .collect();
     fit_lines(site, &passes, &speed, method, created)
+}
+
+/// Pass 1's transverse factors (`wim::calibrate::transverse_shares`) over the spans of the
+/// `usable` records, into the lanes of `speed` that share weighing gauges: pass 2 then weighs
+/// each lane on its separated response and fits its line to it.
+fn with_transverse(
+    site: &Site,
+    blocks: &[Block],
+    usable: &[&VehicleRecord],
+    speed: &mut Calibration,
+) {
+    let spans: Vec<PassSpan> = usable.iter().map(|r| PassSpan::of(site, r)).collect();
+    for (lane, shares) in transverse_shares(site, blocks, &spans) {
+        if let Some(l) = speed.lanes.iter_mut().find(|l| l.lane == lane) {
+            l.transverse = shares;
+        }
+    }
 }
 
 /// A campaign calibration: the calibration and its report.
@@ -300,7 +326,9 @@ pub fn calibrate_campaign(
             why.join("; ")
         )));
     }
-    let speed = speed_calibration(site, &ratios, method, created)?;
+    let mut speed = speed_calibration(site, &ratios, method, created)?;
+    let usable: Vec<&VehicleRecord> = sel1.iter().map(|s| &first.records[s.record]).collect();
+    with_transverse(site, blocks, &usable, &mut speed);
     let second = weigh(site, Some(speed.clone()), blocks, Signals::Keep)?;
     let (sel, left) = campaign.select(&second.records);
     let pass_of = |s: &Selected| {

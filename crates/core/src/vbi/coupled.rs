@@ -1056,6 +1056,7 @@ mod tests {
             direction: TravelDirection::Increasing,
             weighing_channels: vec![],
             fad_channels: [0, 0],
+            fad_source: Default::default(),
         };
         let p = CoupledParameters {
             scheme: IntegrationScheme::WilsonTheta,

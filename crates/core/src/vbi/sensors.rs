@@ -17,7 +17,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::config::simulator::SensorModelConfig;
-use crate::config::{ChannelKind, ChannelRole, SimulatorConfig, Site};
+use crate::config::{ChannelKind, ChannelRole, FadSource, SimulatorConfig, Site};
 use crate::vbi::coupled::{BridgeModes, ContactSnapshot, LaneState};
 
 /// Transverse weight η(y − y_lane) of a lane's response at a sensor at `y_m`: a Gaussian of
@@ -50,8 +50,9 @@ struct PointRow {
 struct ChannelModel {
     point: usize,
     lane_weight: Vec<f64>,
-    /// FAD kernel: (lane index, x position).
-    fad: Option<(usize, f64)>,
+    /// FAD kernel: x position and the lanes (index, weight) whose wheels it feels: its own lane
+    /// (1) and every lane that borrows it (`fad = <lane>`), by their centrelines' distance.
+    fad: Option<(f64, Vec<(usize, f64)>)>,
 }
 
 /// Noiseless sensor readings from the bridge state.
@@ -95,9 +96,17 @@ impl SensorModel {
                 .collect();
             let fad = (ch.role == ChannelRole::Fad && ch.kind == ChannelKind::Strain)
                 .then(|| {
-                    ch.lane
-                        .and_then(|id| site.lanes.iter().position(|l| l.id == id))
-                        .map(|l| (l, ch.x_m))
+                    let own = ch.lane.and_then(|id| site.lanes.iter().position(|l| l.id == id))?;
+                    let own_y = site.lanes[own].y_m;
+                    let b = cfg.fad_transverse_spread_m;
+                    let mut lanes = vec![(own, 1.0)];
+                    for (li, l) in site.lanes.iter().enumerate() {
+                        if l.fad_source == FadSource::Lane(site.lanes[own].id) {
+                            let w = (-0.5 * ((l.y_m - own_y) / b).powi(2)).exp();
+                            lanes.push((li, w));
+                        }
+                    }
+                    Some((ch.x_m, lanes))
                 })
                 .flatten();
             channels.push(ChannelModel {
@@ -160,10 +169,12 @@ impl SensorModel {
         for (o, ch) in out.iter_mut().zip(&self.channels) {
             let d = &self.dots[ch.point * nl..(ch.point + 1) * nl];
             let mut v: f64 = d.iter().zip(&ch.lane_weight).map(|(a, w)| a * w).sum();
-            if let Some((lane, xs)) = ch.fad {
-                for c in contacts.iter().filter(|c| c.on_bridge && c.lane == lane) {
-                    let dx = c.x_bridge_m - xs;
-                    v += self.fad_k * c.force_n * (-dx * dx / two_s2).exp();
+            if let Some((xs, lanes)) = &ch.fad {
+                for (lane, w) in lanes {
+                    for c in contacts.iter().filter(|c| c.on_bridge && c.lane == *lane) {
+                        let dx = c.x_bridge_m - xs;
+                        v += w * self.fad_k * c.force_n * (-dx * dx / two_s2).exp();
+                    }
                 }
             }
             *o = v;

@@ -723,7 +723,12 @@ impl TrafficGenerator {
         };
         let lead_s = sim.road.approach_m / t.speed_range_mps[0];
         let start_s = sim.environment.start_unix_s as f64 + lead_s;
-        let share_total: f64 = t.lane_shares.iter().sum();
+        let shares = if t.lane_shares.is_empty() {
+            crate::config::simulator::default_lane_shares(site.lanes.len())
+        } else {
+            t.lane_shares.clone()
+        };
+        let share_total: f64 = shares.iter().sum();
         let make = |salt: u64, lanes: Vec<(u8, f64)>, share: f64| Stream {
             rng: Xoshiro256PlusPlus::seed_from_u64(mix_seed(seed, salt)),
             intensity: DailyIntensity::new(t.vehicles_per_day, &t.hourly_profile, share),
@@ -737,7 +742,7 @@ impl TrafficGenerator {
             let lanes = site
                 .lanes
                 .iter()
-                .zip(&t.lane_shares)
+                .zip(&shares)
                 .map(|(l, s)| {
                     acc += s / share_total;
                     (l.id, acc)
@@ -747,7 +752,7 @@ impl TrafficGenerator {
         } else {
             site.lanes
                 .iter()
-                .zip(&t.lane_shares)
+                .zip(&shares)
                 .map(|(l, s)| make(u64::from(l.id), vec![(l.id, 1.0)], s / share_total))
                 .collect()
         };

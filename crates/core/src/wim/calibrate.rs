@@ -28,8 +28,10 @@ use crate::signal::stats::median;
 use nalgebra::{DMatrix, DVector};
 
 pub use super::calibration::{
-    Calibration, CalibrationMethod, FORMAT_VERSION, FactorModel, LaneCalibration, SpeedBandLine,
+    Calibration, CalibrationMethod, FORMAT_VERSION, FactorModel, GaugeShare, LaneCalibration,
+    SpeedBandLine,
 };
+use crate::model::Block;
 
 /// Overlapping speed bands of `per_band` consecutive trucks (by speed), each band starting
 /// `per_band / 2` trucks after the previous one, the last ending at the fastest truck: index
@@ -309,9 +311,145 @@ pub fn speed_calibration(
             fad_distance_m: Some(geometric * median(&ratios)),
             acceleration_bands: Vec::new(),
             factor: None,
+            transverse: Vec::new(),
         });
     }
     Ok(speed_only)
+}
+
+/// One calibration pass for the transverse factors: its lane and the time span over which the
+/// vehicle is on the bridge, ns (the record's arrival to its last axle's exit).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassSpan {
+    pub lane: u8,
+    pub start_ns: i64,
+    pub end_ns: i64,
+}
+
+impl PassSpan {
+    /// The span of a record of `site`: from its first axle's arrival on the bridge to its last
+    /// axle's exit at the measured speed.
+    pub fn of(site: &Site, r: &VehicleRecord) -> Self {
+        let length = site.bridge.length_m() + r.spacings_m.iter().sum::<f64>();
+        let dur = if r.speed_mps > 0.0 {
+            length / r.speed_mps
+        } else {
+            0.0
+        };
+        Self {
+            lane: r.lane,
+            start_ns: r.time_ns,
+            end_ns: r.time_ns + (dur * NS_PER_S as f64) as i64,
+        }
+    }
+}
+
+/// The samples of channel index `ci` in `blocks` (time order) from `t0` to `t1` ns, invalid ones
+/// as NaN.
+fn channel_window(blocks: &[Block], ci: usize, t0: i64, t1: i64) -> Vec<f64> {
+    let mut out = Vec::new();
+    let first = blocks.partition_point(|b| b.start_ns + b.duration_ns() <= t0);
+    for b in &blocks[first..] {
+        if b.start_ns > t1 {
+            break;
+        }
+        let Some(c) = b.channels.get(ci) else {
+            continue;
+        };
+        let dt = NS_PER_S as f64 / f64::from(b.sample_rate_hz);
+        for (i, (x, ok)) in c.samples.iter().zip(&c.valid).enumerate() {
+            let t = b.start_ns + (i as f64 * dt) as i64;
+            if t >= t0 && t <= t1 {
+                out.push(if *ok { f64::from(*x) } else { f64::NAN });
+            }
+        }
+    }
+    out
+}
+
+/// The transverse factors (`wim::transverse`) of every lane that shares weighing gauges with
+/// another and has calibration passes in `spans` (its trucks alone on the bridge): over the
+/// gauges G of the lane's group, gauge c's factor is the least-squares share of the group's sum
+/// X = Σ_{c∈G} x_c taken by x_c over all the lane's passes, S_c = Σ⟨x_c, X⟩ / Σ⟨X, X⟩ (each
+/// gauge's zero level the median of the 0.25 s before the vehicle arrives), so that the factors
+/// sum to 1. From simulator truth or from a campaign alike: it needs only the passes' spans.
+pub fn transverse_shares(
+    site: &Site,
+    blocks: &[Block],
+    spans: &[PassSpan],
+) -> Vec<(u8, Vec<GaugeShare>)> {
+    let lead = NS_PER_S / 4;
+    let mut out = Vec::new();
+    for lane in &site.lanes {
+        let gauges: Vec<u16> = site
+            .channels
+            .iter()
+            .map(|c| c.id)
+            .filter(|c| {
+                site.lanes.iter().any(|o| {
+                    o.id != lane.id
+                        && o.weighing_channels.contains(c)
+                        && o.weighing_channels
+                            .iter()
+                            .any(|g| lane.weighing_channels.contains(g))
+                }) || lane.weighing_channels.contains(c)
+            })
+            .collect();
+        let shared = site.lanes.iter().any(|o| {
+            o.id != lane.id
+                && o.weighing_channels
+                    .iter()
+                    .any(|g| lane.weighing_channels.contains(g))
+        });
+        if !shared {
+            continue;
+        }
+        let mut cross = vec![0.0; gauges.len()];
+        let mut total = 0.0;
+        for span in spans.iter().filter(|s| s.lane == lane.id) {
+            let windows: Option<Vec<Vec<f64>>> = gauges
+                .iter()
+                .map(|c| {
+                    let ci = site.channel_index(*c)?;
+                    let zero = channel_window(blocks, ci, span.start_ns - lead, span.start_ns);
+                    let zero: Vec<f64> = zero.into_iter().filter(|x| x.is_finite()).collect();
+                    if zero.is_empty() {
+                        return None;
+                    }
+                    let z = median(&zero);
+                    let x = channel_window(blocks, ci, span.start_ns, span.end_ns);
+                    Some(x.into_iter().map(|v| v - z).collect())
+                })
+                .collect();
+            let Some(w) = windows else { continue };
+            let n = w.iter().map(Vec::len).min().unwrap_or(0);
+            for i in 0..n {
+                let x: Vec<f64> = w.iter().map(|c| c[i]).collect();
+                if x.iter().any(|v| !v.is_finite()) {
+                    continue;
+                }
+                let sum: f64 = x.iter().sum();
+                for (acc, xc) in cross.iter_mut().zip(&x) {
+                    *acc += xc * sum;
+                }
+                total += sum * sum;
+            }
+        }
+        if total > 0.0 {
+            out.push((
+                lane.id,
+                gauges
+                    .iter()
+                    .zip(&cross)
+                    .map(|(c, x)| GaugeShare {
+                        channel: *c,
+                        share: x / total,
+                    })
+                    .collect(),
+            ));
+        }
+    }
+    out
 }
 
 /// [min, max] of values that may all be missing (NaN): then [NaN, NaN].
@@ -564,6 +702,9 @@ pub fn fit_lines(
                 .and_then(|(_, d)| *d),
             acceleration_bands,
             factor,
+            transverse: speed
+                .lane(lane.id)
+                .map_or_else(Vec::new, |c| c.transverse.clone()),
         });
     }
     if lanes.is_empty() {

@@ -53,6 +53,18 @@ pub struct LaneCalibration {
     /// when the calibration trucks do not span either: the factor is 1, the line alone).
     #[serde(default)]
     pub factor: Option<FactorModel>,
+    /// Transverse factors of the lane's group of shared weighing gauges (`wim::transverse`):
+    /// each gauge's share of the lane's response, summing to 1 (absent in older files and for
+    /// lanes whose gauges serve them alone: not needed; then the prior of `[wim]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub transverse: Vec<GaugeShare>,
+}
+
+/// One gauge's transverse factor for a lane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GaugeShare {
+    pub channel: u16,
+    pub share: f64,
 }
 
 /// The lane's strain factor g(v, T) = 1 + a_T·(T − T_ref) + a_v·(v − v_ref): the measured
@@ -194,6 +206,15 @@ impl Calibration {
             {
                 return Err(WimError::CalibrationFile(format!(
                     "lane {}: malformed influence line",
+                    l.lane
+                )));
+            }
+            if l.transverse.iter().any(|g| {
+                !g.share.is_finite() || site.channel(g.channel).is_none()
+            }) {
+                return Err(WimError::CalibrationFile(format!(
+                    "lane {}: a transverse factor is not finite or names a channel the site \
+                     does not have",
                     l.lane
                 )));
             }

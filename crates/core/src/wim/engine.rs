@@ -24,6 +24,7 @@ use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use super::offset::{NoiseTracker, ZeroState, ZeroTracker};
 use super::speed::{self, Speed, SpeedParams};
 use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
+use super::transverse::{self, LaneWeights};
 use super::weigh::{self, GhostRule, LayoutParams, MosesParams, StrainSetup, StrainWeighing};
 use super::{Reject, WimError};
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
@@ -49,7 +50,12 @@ struct LaneState {
     lane: Lane,
     trigger: LaneTrigger,
     noise: NoiseTracker,
+    /// The channels of the lane's response and their weights (`super::transverse`: 1 each for
+    /// a plain sum, a row of the separation for gauges shared with other lanes).
     weigh_idx: Vec<usize>,
+    weigh_w: Vec<f64>,
+    /// Lanes of its group it cannot be separated from, and the share matrix's condition.
+    inseparable: Option<(Vec<u8>, f64)>,
     fad_idx: [usize; 2],
     /// Lane coordinate of the two FAD sensors, m.
     fad_s: [f64; 2],
@@ -82,6 +88,9 @@ struct LaneState {
 struct Overlap {
     /// A lane (not this event's echo) had a vehicle at the same time.
     other_busy: bool,
+    /// Such a lane shares this lane's weighing gauges and the two cannot be separated
+    /// (`super::transverse`): (its id, the share matrix's condition number).
+    inseparable: Option<(u8, f64)>,
     /// (lane, its weighing-sum peak ÷ this event's), for the reject detail.
     ratios: Vec<(u8, f64)>,
 }
@@ -121,13 +130,14 @@ impl LaneState {
         site: &Site,
         lane: &Lane,
         cal: Option<&LaneCalibration>,
+        weights: LaneWeights,
         fs: f64,
     ) -> Result<Self, WimError> {
         let cfg = &site.wim;
         let l = site.bridge.length_m();
         let idx = |c: u16| site.channel_index(c).ok_or(WimError::UnknownChannel(c));
-        let weigh_idx = lane
-            .weighing_channels
+        let weigh_idx = weights
+            .channels
             .iter()
             .map(|c| idx(*c))
             .collect::<Result<Vec<_>, _>>()?;
@@ -146,7 +156,8 @@ impl LaneState {
             .unwrap_or((fad_s[1] - fad_s[0]).abs());
         let strain_il = match cal {
             Some(c) => c.strain.clone(),
-            None => theoretical_strain(site, lane.direction, &lane.weighing_channels, 0.01),
+            // The lane's response reads its group's gauges summed (`super::transverse`).
+            None => theoretical_strain(site, lane.direction, &weights.channels, 0.01),
         };
         let single_il = accel
             .filter(|(_, k)| *k == ChannelKind::Strain)
@@ -156,6 +167,8 @@ impl LaneState {
             trigger: LaneTrigger::default(),
             noise: NoiseTracker::new(cfg.offset_time_constant_s, fs),
             weigh_idx,
+            weigh_w: weights.weights,
+            inseparable: weights.inseparable,
             fad_idx,
             fad_s,
             fad_distance_m,
@@ -221,12 +234,14 @@ impl WimEngine {
         if let Some(cal) = &calibration {
             cal.check_site(site)?;
         }
+        let weights = transverse::lane_weights(site, calibration.as_ref());
         let lanes = site
             .lanes
             .iter()
-            .map(|lane| {
+            .zip(weights)
+            .map(|(lane, w)| {
                 let cal = calibration.as_ref().and_then(|c| c.lane(lane.id));
-                LaneState::new(site, lane, cal, fs)
+                LaneState::new(site, lane, cal, w, fs)
             })
             .collect::<Result<Vec<_>, _>>()?;
         let s = |t: f64| (t * fs).round().max(1.0) as u64;
@@ -500,8 +515,10 @@ impl WimEngine {
                 .map(|i| {
                     ls.weigh_idx
                         .iter()
-                        .map(|&ci| {
-                            f64::from(block.channels[ci].samples[i]) - self.zero.baseline(ci)
+                        .zip(&ls.weigh_w)
+                        .map(|(&ci, w)| {
+                            w * (f64::from(block.channels[ci].samples[i])
+                                - self.zero.baseline(ci))
                         })
                         .sum()
                 })
@@ -510,7 +527,8 @@ impl WimEngine {
             ls.resolution = ls
                 .weigh_idx
                 .iter()
-                .map(|&ci| f64::from(f32::EPSILON) * self.zero.baseline(ci).abs())
+                .zip(&ls.weigh_w)
+                .map(|(&ci, w)| w.abs() * f64::from(f32::EPSILON) * self.zero.baseline(ci).abs())
                 .sum::<f64>()
                 .max(f64::MIN_POSITIVE);
         }
@@ -586,10 +604,10 @@ impl WimEngine {
         sums.clear();
         for (k, ls) in self.lanes.iter_mut().enumerate() {
             let mut sum = 0.0;
-            for &ci in &ls.weigh_idx {
+            for (&ci, w) in ls.weigh_idx.iter().zip(&ls.weigh_w) {
                 let x = vals[ci * n + i];
                 if x.is_finite() {
-                    sum += f64::from(x) - self.zero.baseline(ci);
+                    sum += w * (f64::from(x) - self.zero.baseline(ci));
                 }
             }
             // The lane sum's idle σ; on noise-free data, the f32 resolution of its channels.
@@ -668,6 +686,15 @@ impl WimEngine {
         };
         self.lanes[k].last_event = Some((start, end));
         let lost = || Reject::new(RejectReason::LostSamples, "event no longer in the ring");
+        if let Some((other, cond)) = overlap.inseparable {
+            let detail = format!(
+                "multiple presence on lanes {id} and {other}, which share weighing gauges whose \
+                 transverse factors cannot separate them (condition {cond:.1} > \
+                 wim.transverse_condition_max)"
+            );
+            let r = Reject::new(RejectReason::WeighFailed, detail);
+            return vec![self.reject(Some(id), start, end, r)];
+        }
         let weighed = samples
             .ok_or_else(lost)
             .and_then(|s| self.event(k, (start, end), s).ok_or_else(lost))
@@ -696,6 +723,7 @@ impl WimEngine {
         let ratio = self.cfg.cross_talk_ratio;
         let mut overlap = Overlap {
             other_busy: false,
+            inseparable: None,
             ratios: Vec::new(),
         };
         for j in 0..self.lanes.len() {
@@ -713,7 +741,25 @@ impl WimEngine {
             overlap
                 .ratios
                 .push((o.lane.id, theirs.sum / own.sum.max(1e-300)));
-            if own.is_echo_of(theirs, ratio) {
+            // Which sign tells an echo: lanes that share one FAD pair see the same FAD peaks
+            // (the weighing-sum ratio alone); lanes that weigh the same plain sum of shared
+            // gauges see the same sum (the FAD peaks' locality alone); otherwise both.
+            let me = &self.lanes[k];
+            let shared_fad = me.fad_idx[0] == o.fad_idx[0] || me.fad_idx[0] == o.fad_idx[1];
+            let same_sum = me
+                .inseparable
+                .as_ref()
+                .is_some_and(|(ids, _)| ids.contains(&o.lane.id));
+            let echo = |a: ResponsePeaks, b: ResponsePeaks| {
+                if shared_fad {
+                    a.sum < ratio * b.sum
+                } else if same_sum {
+                    a.is_echo_of(b, 1.0 + 1e-9)
+                } else {
+                    a.is_echo_of(b, ratio)
+                }
+            };
+            if echo(own, theirs) {
                 tracing::debug!(
                     lane = self.lanes[k].lane.id,
                     other = o.lane.id,
@@ -721,8 +767,14 @@ impl WimEngine {
                 );
                 return None;
             }
-            if !theirs.is_echo_of(own, ratio) {
+            if !echo(theirs, own) {
                 overlap.other_busy = true;
+                if same_sum {
+                    overlap.inseparable = me
+                        .inseparable
+                        .as_ref()
+                        .map(|(_, cond)| (o.lane.id, *cond));
+                }
             }
         }
         Some(overlap)
@@ -732,14 +784,23 @@ impl WimEngine {
     /// they are gone.
     fn lane_samples(&self, k: usize, start: u64, end: u64) -> Option<LaneSamples> {
         let ls = &self.lanes[k];
-        LaneSamples::extract(
+        let mut s = LaneSamples::extract(
             &self.ring,
             &self.zero,
             &ls.weigh_idx,
             ls.fad_idx,
             (start, end),
             &self.axle_p,
-        )
+        )?;
+        // The lane's weights (1 for a plain sum): each channel as it enters the lane's response,
+        // its idle σ with it.
+        for (c, w) in ls.weigh_w.iter().enumerate() {
+            if *w != 1.0 {
+                s.weigh[c].0.iter_mut().for_each(|x| *x *= w);
+                s.sigma[c] *= w.abs();
+            }
+        }
+        Some(s)
     }
 
     /// Lane `k`'s [`Event`] on `[start, end)` with its `samples`: the acceleration source's
@@ -1051,7 +1112,8 @@ impl WimEngine {
             ls.resolution = ls
                 .weigh_idx
                 .iter()
-                .map(|&ci| f64::from(f32::EPSILON) * self.zero.baseline(ci).abs())
+                .zip(&ls.weigh_w)
+                .map(|(&ci, w)| w.abs() * f64::from(f32::EPSILON) * self.zero.baseline(ci).abs())
                 .sum::<f64>()
                 .max(f64::MIN_POSITIVE);
             ls.fits = FitHistory::from_state((*sum, *count));

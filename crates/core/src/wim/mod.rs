@@ -34,6 +34,7 @@ pub mod split;
 /// Synthetic events with known answers, for tests and benchmarks (feature `testkit`).
 #[cfg(any(test, feature = "testkit"))]
 pub mod testkit;
+pub mod transverse;
 pub mod weigh;
 
 #[cfg(test)]
