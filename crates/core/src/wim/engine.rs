@@ -743,7 +743,8 @@ impl WimEngine {
                 .push((o.lane.id, theirs.sum / own.sum.max(1e-300)));
             // Which sign tells an echo: lanes that share one FAD pair see the same FAD peaks
             // (the weighing-sum ratio alone); lanes that weigh the same plain sum of shared
-            // gauges see the same sum (the FAD peaks' locality alone); otherwise both.
+            // gauges see the same sum (the FAD peaks alone: an echo's are below `ratio` of the
+            // other lane's); otherwise both.
             let me = &self.lanes[k];
             let shared_fad = me.fad_idx[0] == o.fad_idx[0] || me.fad_idx[0] == o.fad_idx[1];
             let same_sum = me
@@ -754,7 +755,7 @@ impl WimEngine {
                 if shared_fad {
                     a.sum < ratio * b.sum
                 } else if same_sum {
-                    a.is_echo_of(b, 1.0 + 1e-9)
+                    a.fad < ratio * b.fad
                 } else {
                     a.is_echo_of(b, ratio)
                 }
