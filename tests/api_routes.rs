@@ -967,6 +967,7 @@ fn calibration(site: &Site) -> Calibration {
                 fad_distance_m: None,
                 acceleration_bands: Vec::new(),
                 factor: None,
+                transverse: Vec::new(),
             })
             .collect(),
     }

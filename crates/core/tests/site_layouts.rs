@@ -146,7 +146,11 @@ fn a_one_lane_site_is_simulated_calibrated_and_weighed() {
     let d = &r.detection;
     assert!(d.trucks_in_truth > 60, "{}", d.trucks_in_truth);
     assert_eq!(d.missed, 0);
-    assert!(d.axle_count_correct_pct >= 99.0, "{}", d.axle_count_correct_pct);
+    assert!(
+        d.axle_count_correct_pct >= 99.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
     assert!(at_least(&gross_class(&r), "A(5)"), "{}", gross_class(&r));
 }
 
@@ -163,7 +167,11 @@ fn a_lane_weighed_with_its_neighbours_fad_pair() {
     let r = traffic(&c, &cal, 42, 1800.0);
     let d = &r.detection;
     assert!(d.trucks_in_truth > 60, "{}", d.trucks_in_truth);
-    assert!(d.axle_count_correct_pct >= 85.0, "{}", d.axle_count_correct_pct);
+    assert!(
+        d.axle_count_correct_pct >= 85.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
     assert!(at_least(&gross_class(&r), "A(5)"), "{}", gross_class(&r));
 }
 
@@ -177,12 +185,30 @@ fn a_lane_without_fads_detects_axles_on_its_weighing_gauges() {
     // missed; the trucks counted right weigh A(5) (δmin 5.0 %). The figures of the worst case
     // (docs/site-file.md): a real slab's gauges under the wheel track also show local peaks.
     let text = lane_2_without_fads("\"none\"")
-        .replace("x = \"3.0 m\"\ny = \"4.25 m\"", "x = \"2.0 m\"\ny = \"4.25 m\"")
-        .replace("x = \"3.0 m\"\ny = \"4.85 m\"", "x = \"2.0 m\"\ny = \"4.85 m\"")
-        .replace("x = \"3.0 m\"\ny = \"5.45 m\"", "x = \"2.0 m\"\ny = \"5.45 m\"")
-        .replace("x = \"3.0 m\"\ny = \"6.05 m\"", "x = \"4.0 m\"\ny = \"6.05 m\"")
-        .replace("x = \"3.0 m\"\ny = \"6.65 m\"", "x = \"4.0 m\"\ny = \"6.65 m\"")
-        .replace("x = \"3.0 m\"\ny = \"7.25 m\"", "x = \"4.0 m\"\ny = \"7.25 m\"");
+        .replace(
+            "x = \"3.0 m\"\ny = \"4.25 m\"",
+            "x = \"2.0 m\"\ny = \"4.25 m\"",
+        )
+        .replace(
+            "x = \"3.0 m\"\ny = \"4.85 m\"",
+            "x = \"2.0 m\"\ny = \"4.85 m\"",
+        )
+        .replace(
+            "x = \"3.0 m\"\ny = \"5.45 m\"",
+            "x = \"2.0 m\"\ny = \"5.45 m\"",
+        )
+        .replace(
+            "x = \"3.0 m\"\ny = \"6.05 m\"",
+            "x = \"4.0 m\"\ny = \"6.05 m\"",
+        )
+        .replace(
+            "x = \"3.0 m\"\ny = \"6.65 m\"",
+            "x = \"4.0 m\"\ny = \"6.65 m\"",
+        )
+        .replace(
+            "x = \"3.0 m\"\ny = \"7.25 m\"",
+            "x = \"4.0 m\"\ny = \"7.25 m\"",
+        );
     let c = single_presence(load(&text), 20_000.0);
     assert_eq!(c.site.lanes[1].fad_source, FadSource::WeighingGauges);
     assert_eq!(c.site.lanes[1].fad_channels, [9, 14]);
@@ -190,7 +216,11 @@ fn a_lane_without_fads_detects_axles_on_its_weighing_gauges() {
     let r = traffic(&c, &cal, 52, 1800.0);
     let d = &r.detection;
     assert!(d.trucks_in_truth > 60, "{}", d.trucks_in_truth);
-    assert!(d.axle_count_correct_pct >= 30.0, "{}", d.axle_count_correct_pct);
+    assert!(
+        d.axle_count_correct_pct >= 30.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
     assert!(at_least(&gross_class(&r), "B+(7)"), "{}", gross_class(&r));
 }
 
@@ -275,7 +305,12 @@ fn trucks_side_by_side_on_lanes_sharing_every_gauge_are_each_weighed() {
     for (r, t) in pairs {
         let (r, t) = (&w.records[r], &truths[t]);
         let e = (r.strain.gvw_n - t.gvw_n) / t.gvw_n;
-        println!("lane {} class {} GVW error {:+.2} %", t.lane, t.class, 100.0 * e);
+        println!(
+            "lane {} class {} GVW error {:+.2} %",
+            t.lane,
+            t.class,
+            100.0 * e
+        );
         assert_eq!(r.axle_count(), t.axle_loads_n.len());
         assert!(e.abs() < 0.05, "lane {}: {:+.2} %", t.lane, 100.0 * e);
     }
@@ -305,7 +340,11 @@ fn a_four_lane_deck_two_lanes_each_way_is_weighed() {
     let r = traffic(&c, &cal, 62, 3600.0);
     let d = &r.detection;
     assert!(d.trucks_in_truth > 100, "{}", d.trucks_in_truth);
-    assert!(d.axle_count_correct_pct >= 99.0, "{}", d.axle_count_correct_pct);
+    assert!(
+        d.axle_count_correct_pct >= 99.0,
+        "{}",
+        d.axle_count_correct_pct
+    );
     assert!(d.speed_within_pct >= 95.0, "{}", d.speed_within_pct);
     assert!(at_least(&gross_class(&r), "A(5)"), "{}", gross_class(&r));
 }

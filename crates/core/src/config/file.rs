@@ -355,7 +355,10 @@ impl SiteFile {
                 }
             }
             if ch.lanes.as_ref().is_some_and(|ls| ls.is_empty()) {
-                p.push(&format!("{path}.lanes"), "an empty list: name at least one lane");
+                p.push(
+                    &format!("{path}.lanes"),
+                    "an empty list: name at least one lane",
+                );
             }
             if ch.role != ChannelRole::Monitor && ch.lane.is_none() && ch.lanes.is_none() {
                 p.push(
@@ -548,8 +551,7 @@ impl SiteFile {
         // simulator: the lane shares default to the lane count (`default_lane_shares`).
         let mut simulator = self.simulator.clone();
         if simulator.traffic.lane_shares.is_empty() {
-            simulator.traffic.lane_shares =
-                super::simulator::default_lane_shares(self.lanes.len());
+            simulator.traffic.lane_shares = super::simulator::default_lane_shares(self.lanes.len());
         }
         for msg in simulator.validate(&channels) {
             p.push("simulator", msg);

@@ -230,7 +230,10 @@ impl SimulatorConfig {
                 s.fad_kernel_width_m
             ));
         }
-        let mut lanes: Vec<u8> = channels.iter().flat_map(|c| c.lanes.iter().copied()).collect();
+        let mut lanes: Vec<u8> = channels
+            .iter()
+            .flat_map(|c| c.lanes.iter().copied())
+            .collect();
         lanes.sort_unstable();
         lanes.dedup();
         self.traffic.validate(lanes.len(), &mut out);

@@ -206,9 +206,13 @@ fn a_one_lane_site_without_simulator_or_wim_sections_loads() {
     assert_eq!(d.simulator.traffic.lane_shares, vec![0.8, 0.2]);
     assert_eq!(d.site.wim.accel_sources.len(), 2);
     // Written shares must still fit the lane count.
-    let bad = std::fs::read_to_string(path).unwrap() + "\n[simulator.traffic]\nlane_shares = [0.5, 0.5]\n";
+    let bad = std::fs::read_to_string(path).unwrap()
+        + "\n[simulator.traffic]\nlane_shares = [0.5, 0.5]\n";
     let p = problems(&bad);
-    assert!(p.iter().any(|m| m.contains("one share per lane (1)")), "{p:?}");
+    assert!(
+        p.iter().any(|m| m.contains("one share per lane (1)")),
+        "{p:?}"
+    );
 }
 
 #[test]
@@ -268,23 +272,58 @@ fn a_lane_may_borrow_a_neighbours_fads_or_use_its_weighing_gauges() {
     assert!(p.iter().any(|m| m.contains("unknown lane 3")), "{p:?}");
     // Still no FAD and no `fad` key: the message says what may be done.
     let p = problems(&default_text().replacen("role = \"fad\"\nlane = 2", "role = \"monitor\"", 2));
-    assert!(p.iter().any(|m| m.contains("found 0") && m.contains("fad = <lane>")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("found 0") && m.contains("fad = <lane>")),
+        "{p:?}"
+    );
 }
 
 #[test]
 fn a_weighing_channel_may_serve_several_lanes_a_fad_only_one() {
-    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlanes = [1, 2]", 1);
+    let t = default_text().replacen(
+        "role = \"weighing\"\nlane = 2",
+        "role = \"weighing\"\nlanes = [1, 2]",
+        1,
+    );
     let c = Config::from_toml(&t, "t.toml").unwrap();
     assert_eq!(c.site.lanes[0].weighing_channels, vec![1, 2, 3, 4, 5, 6, 9]);
-    assert_eq!(c.site.lanes[1].weighing_channels, vec![9, 10, 11, 12, 13, 14]);
+    assert_eq!(
+        c.site.lanes[1].weighing_channels,
+        vec![9, 10, 11, 12, 13, 14]
+    );
     assert_eq!(c.site.channel(9).unwrap().lanes, vec![1, 2]);
     let json = serde_json::to_string(&c.published_site()).unwrap();
     assert!(json.contains("\"lanes\":[1,2]"), "{json}");
     // `lane` and `lanes` together, a FAD in two lanes, an unknown lane in the list.
-    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlane = 2\nlanes = [2]", 1);
-    assert!(problems(&t).iter().any(|m| m.contains("id 9).lanes") && m.contains("both given")));
-    let t = default_text().replacen("role = \"fad\"\nlane = 2", "role = \"fad\"\nlanes = [1, 2]", 1);
-    assert!(problems(&t).iter().any(|m| m.contains("id 15).lanes") && m.contains("only a weighing channel")));
-    let t = default_text().replacen("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlanes = [2, 5]", 1);
-    assert!(problems(&t).iter().any(|m| m.contains("id 9).lanes: unknown lane 5")));
+    let t = default_text().replacen(
+        "role = \"weighing\"\nlane = 2",
+        "role = \"weighing\"\nlane = 2\nlanes = [2]",
+        1,
+    );
+    assert!(
+        problems(&t)
+            .iter()
+            .any(|m| m.contains("id 9).lanes") && m.contains("both given"))
+    );
+    let t = default_text().replacen(
+        "role = \"fad\"\nlane = 2",
+        "role = \"fad\"\nlanes = [1, 2]",
+        1,
+    );
+    assert!(
+        problems(&t)
+            .iter()
+            .any(|m| m.contains("id 15).lanes") && m.contains("only a weighing channel"))
+    );
+    let t = default_text().replacen(
+        "role = \"weighing\"\nlane = 2",
+        "role = \"weighing\"\nlanes = [2, 5]",
+        1,
+    );
+    assert!(
+        problems(&t)
+            .iter()
+            .any(|m| m.contains("id 9).lanes: unknown lane 5"))
+    );
 }

@@ -295,7 +295,10 @@ impl WimConfig {
         } else {
             for (k, a) in self.accel_sources.iter().enumerate() {
                 if !lanes.iter().any(|l| l.id == a.lane) {
-                    out.push(format!("wim.accel_sources[{k}].lane: unknown lane {}", a.lane));
+                    out.push(format!(
+                        "wim.accel_sources[{k}].lane: unknown lane {}",
+                        a.lane
+                    ));
                 }
                 match channels.iter().find(|c| c.id == a.channel) {
                     None => out.push(format!(

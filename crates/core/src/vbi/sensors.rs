@@ -96,7 +96,9 @@ impl SensorModel {
                 .collect();
             let fad = (ch.role == ChannelRole::Fad && ch.kind == ChannelKind::Strain)
                 .then(|| {
-                    let own = ch.lane.and_then(|id| site.lanes.iter().position(|l| l.id == id))?;
+                    let own = ch
+                        .lane
+                        .and_then(|id| site.lanes.iter().position(|l| l.id == id))?;
                     let own_y = site.lanes[own].y_m;
                     let b = cfg.fad_transverse_spread_m;
                     let mut lanes = vec![(own, 1.0)];

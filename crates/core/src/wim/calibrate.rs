@@ -380,30 +380,12 @@ pub fn transverse_shares(
 ) -> Vec<(u8, Vec<GaugeShare>)> {
     let lead = NS_PER_S / 4;
     let mut out = Vec::new();
-    for lane in &site.lanes {
-        let gauges: Vec<u16> = site
-            .channels
-            .iter()
-            .map(|c| c.id)
-            .filter(|c| {
-                site.lanes.iter().any(|o| {
-                    o.id != lane.id
-                        && o.weighing_channels.contains(c)
-                        && o.weighing_channels
-                            .iter()
-                            .any(|g| lane.weighing_channels.contains(g))
-                }) || lane.weighing_channels.contains(c)
-            })
-            .collect();
-        let shared = site.lanes.iter().any(|o| {
-            o.id != lane.id
-                && o.weighing_channels
-                    .iter()
-                    .any(|g| lane.weighing_channels.contains(g))
-        });
-        if !shared {
+    for (k, lane) in site.lanes.iter().enumerate() {
+        let members = super::transverse::group(site, k);
+        if members.len() < 2 {
             continue;
         }
+        let gauges = super::transverse::group_gauges(site, &members);
         let mut cross = vec![0.0; gauges.len()];
         let mut total = 0.0;
         for span in spans.iter().filter(|s| s.lane == lane.id) {

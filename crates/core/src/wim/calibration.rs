@@ -209,9 +209,10 @@ impl Calibration {
                     l.lane
                 )));
             }
-            if l.transverse.iter().any(|g| {
-                !g.share.is_finite() || site.channel(g.channel).is_none()
-            }) {
+            if l.transverse
+                .iter()
+                .any(|g| !g.share.is_finite() || site.channel(g.channel).is_none())
+            {
                 return Err(WimError::CalibrationFile(format!(
                     "lane {}: a transverse factor is not finite or names a channel the site \
                      does not have",

@@ -517,8 +517,7 @@ impl WimEngine {
                         .iter()
                         .zip(&ls.weigh_w)
                         .map(|(&ci, w)| {
-                            w * (f64::from(block.channels[ci].samples[i])
-                                - self.zero.baseline(ci))
+                            w * (f64::from(block.channels[ci].samples[i]) - self.zero.baseline(ci))
                         })
                         .sum()
                 })
@@ -771,10 +770,8 @@ impl WimEngine {
             if !echo(theirs, own) {
                 overlap.other_busy = true;
                 if same_sum {
-                    overlap.inseparable = me
-                        .inseparable
-                        .as_ref()
-                        .map(|(_, cond)| (o.lane.id, *cond));
+                    overlap.inseparable =
+                        me.inseparable.as_ref().map(|(_, cond)| (o.lane.id, *cond));
                 }
             }
         }

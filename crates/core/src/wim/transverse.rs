@@ -42,7 +42,7 @@ pub struct LaneWeights {
 }
 
 /// The group of lanes (by site index) linked to lane `k` through shared weighing channels.
-fn group(site: &Site, k: usize) -> Vec<usize> {
+pub(crate) fn group(site: &Site, k: usize) -> Vec<usize> {
     let mut members = vec![k];
     let mut i = 0;
     while i < members.len() {
@@ -60,6 +60,19 @@ fn group(site: &Site, k: usize) -> Vec<usize> {
     }
     members.sort_unstable();
     members
+}
+
+/// The weighing channels of a group's lanes, in site order.
+pub(crate) fn group_gauges(site: &Site, members: &[usize]) -> Vec<u16> {
+    site.channels
+        .iter()
+        .map(|c| c.id)
+        .filter(|c| {
+            members
+                .iter()
+                .any(|&j| site.lanes[j].weighing_channels.contains(c))
+        })
+        .collect()
 }
 
 /// Lane `k`'s prior share of each of `gauges`: exp(−d²/2b²), zero on gauges not serving it,
@@ -91,7 +104,10 @@ fn normalised(raw: Vec<f64>) -> Vec<f64> {
 /// Lane `k`'s shares of `gauges`: the calibration's (a gauge it does not list: 0), else the prior.
 fn shares(site: &Site, cal: Option<&Calibration>, k: usize, gauges: &[u16]) -> Vec<f64> {
     let id = site.lanes[k].id;
-    match cal.and_then(|c| c.lane(id)).filter(|l| !l.transverse.is_empty()) {
+    match cal
+        .and_then(|c| c.lane(id))
+        .filter(|l| !l.transverse.is_empty())
+    {
         Some(l) => normalised(
             gauges
                 .iter()
@@ -114,7 +130,10 @@ pub fn share_matrix(
     members: &[usize],
     gauges: &[u16],
 ) -> (DMatrix<f64>, f64) {
-    let cols: Vec<Vec<f64>> = members.iter().map(|&k| shares(site, cal, k, gauges)).collect();
+    let cols: Vec<Vec<f64>> = members
+        .iter()
+        .map(|&k| shares(site, cal, k, gauges))
+        .collect();
     let s = DMatrix::from_fn(gauges.len(), members.len(), |i, j| cols[j][i]);
     let sv = s.clone().svd(false, false).singular_values;
     let (hi, lo) = (sv.max(), sv.min());
@@ -140,16 +159,7 @@ pub fn lane_weights(site: &Site, cal: Option<&Calibration>) -> Vec<LaneWeights> 
             if members.len() == 1 {
                 return plain(None);
             }
-            let gauges: Vec<u16> = site
-                .channels
-                .iter()
-                .map(|c| c.id)
-                .filter(|c| {
-                    members
-                        .iter()
-                        .any(|&j| site.lanes[j].weighing_channels.contains(c))
-                })
-                .collect();
+            let gauges = group_gauges(site, &members);
             let (s, cond) = share_matrix(site, cal, &members, &gauges);
             let others = || {
                 members
@@ -189,8 +199,14 @@ mod tests {
     /// The default site with lanes 1 and 2 sharing the twelve mid-span gauges.
     fn shared_site() -> Site {
         let text = crate::config::DEFAULT_SITE_TOML
-            .replace("role = \"weighing\"\nlane = 1", "role = \"weighing\"\nlanes = [1, 2]")
-            .replace("role = \"weighing\"\nlane = 2", "role = \"weighing\"\nlanes = [1, 2]");
+            .replace(
+                "role = \"weighing\"\nlane = 1",
+                "role = \"weighing\"\nlanes = [1, 2]",
+            )
+            .replace(
+                "role = \"weighing\"\nlane = 2",
+                "role = \"weighing\"\nlanes = [1, 2]",
+            );
         Config::from_toml(&text, "shared.toml").unwrap().site
     }
 
