@@ -247,6 +247,11 @@ fn shared_gauges_get_the_simulators_transverse_factors_from_calibration() {
     // the passes' raw samples (noise, drift, dynamics): within 0.005 of it.
     let c = shared_gauges();
     let cal = calibrated(&c, 6, 7);
+    assert_closed_form_factors(&c, &cal);
+}
+
+/// Each lane's fitted transverse factors within 0.005 of the simulator's η_kc / Σ_c η_kc.
+fn assert_closed_form_factors(c: &Config, cal: &Calibration) {
     for lane in &c.site.lanes {
         let fitted = &cal.lane(lane.id).unwrap().transverse;
         assert_eq!(fitted.len(), 12);
@@ -277,12 +282,45 @@ fn shared_gauges_get_the_simulators_transverse_factors_from_calibration() {
 }
 
 #[test]
+fn a_campaign_without_ground_truth_fits_the_same_transverse_factors() {
+    // The simulated campaign (one known 5-axle truck, six passes per lane, 20 s apart; the
+    // campaign file knows its static loads, spacings and 10 s windows only): the factors come
+    // from the passes' records, with the same closed-form tolerance as from simulator truth.
+    use bridgewatch_core::vbi::campaign::{CampaignOptions, campaign_run, campaign_toml};
+    use bridgewatch_core::wim::campaign::Campaign;
+    let c = shared_gauges();
+    let opts = CampaignOptions {
+        passes_per_lane: 6,
+        gap_s: 20.0,
+        window_s: 10.0,
+    };
+    let passes = campaign_run(&c.site, &c.simulator, &opts, 13);
+    let start = c.simulator.environment.start_unix_s * NS_PER_S;
+    let dur = (passes.last().unwrap().arrival_ns - start) as f64 / NS_PER_S as f64 + 8.0;
+    let text = campaign_toml("shared gauges", &passes, opts.window_s, 13);
+    let (blocks, _) = simulate(&c, 13, passes.into_iter(), dur);
+    let campaign = Campaign::parse(&text, &c.site).unwrap();
+    let got = harness::calibrate_campaign(
+        &c.site,
+        &blocks,
+        &campaign,
+        CalibrationMethod::Matrix,
+        "test",
+    )
+    .unwrap();
+    assert_eq!(got.report.used, 12, "{:#?}", got.report);
+    assert_closed_form_factors(&c, &got.calibration);
+}
+
+#[test]
 fn trucks_side_by_side_on_lanes_sharing_every_gauge_are_each_weighed() {
     // Pairs of calibration-run trucks (another seed) put side by side: lane 2's truck arrives
     // 0.15 s after lane 1's, so both are on the 6 m deck together and every gauge reads both.
     // The transverse separation gives each lane its own response. Measured on seed 11: every
     // truck's axle count right, GVW errors −1.3 … +2.7 % (the largest a 2-axle); asserted
-    // within 5 % (the COST 323 A(5) tolerance for gross weight).
+    // within 5 % (the COST 323 A(5) tolerance for gross weight). The same pairs on the default
+    // site, whose gauges are each declared for one lane, weigh +5.1 … +10.2 % (measured once:
+    // each lane's sum holds the other truck's cross-talk).
     let c = shared_gauges();
     let cal = calibrated(&c, 6, 7);
     let trucks = calibration_run(&c.site, &c.simulator, 4, 12);
