@@ -327,3 +327,20 @@ fn a_weighing_channel_may_serve_several_lanes_a_fad_only_one() {
             .any(|m| m.contains("id 9).lanes: unknown lane 5"))
     );
 }
+
+#[test]
+fn every_site_file_in_config_loads() {
+    // Backward compatibility: the bundled site files load as they are (the campaign example is
+    // a campaign, not a site).
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if name.ends_with(".toml") && !name.starts_with("campaign") {
+            Config::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 5, "{n}");
+}
