@@ -454,7 +454,7 @@ impl Default for SensorModelConfig {
 
 /// The lane shares of a site file that gives none: two lanes share as at Šentvid (0.8 slow lane,
 /// 0.2 fast lane, as the default site always did); any other count shares equally (one lane: 1).
-pub fn default_lane_shares(n_lanes: usize) -> Vec<f64> {
+pub(crate) fn default_lane_shares(n_lanes: usize) -> Vec<f64> {
     match n_lanes {
         2 => vec![0.8, 0.2],
         0 => Vec::new(),

@@ -272,7 +272,7 @@ impl WimConfig {
     /// default (the Šentvid layout: lane 1 on channel 6, lane 2 on channel 14) it keeps only the
     /// entries whose lane exists and whose channel is one of that lane's strain weighing
     /// channels or an acceleration channel, so a one-lane or a four-lane site needs no `[wim]`.
-    pub fn for_site(
+    pub(crate) fn for_site(
         &self,
         lanes: &[super::Lane],
         channels: &[super::Channel],

@@ -320,7 +320,7 @@ pub fn speed_calibration(
 /// One calibration pass for the transverse factors: its lane and the time span over which the
 /// vehicle is on the bridge, ns (the record's arrival to its last axle's exit).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PassSpan {
+pub(crate) struct PassSpan {
     pub lane: u8,
     pub start_ns: i64,
     pub end_ns: i64,
@@ -373,7 +373,7 @@ fn channel_window(blocks: &[Block], ci: usize, t0: i64, t1: i64) -> Vec<f64> {
 /// X = Σ_{c∈G} x_c taken by x_c over all the lane's passes, S_c = Σ⟨x_c, X⟩ / Σ⟨X, X⟩ (each
 /// gauge's zero level the median of the 0.25 s before the vehicle arrives), so that the factors
 /// sum to 1. From simulator truth or from a campaign alike: it needs only the passes' spans.
-pub fn transverse_shares(
+pub(crate) fn transverse_shares(
     site: &Site,
     blocks: &[Block],
     spans: &[PassSpan],

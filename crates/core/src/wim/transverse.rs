@@ -31,7 +31,7 @@ use nalgebra::DMatrix;
 
 /// How one lane reads its response from the site's channels.
 #[derive(Debug, Clone, PartialEq)]
-pub struct LaneWeights {
+pub(crate) struct LaneWeights {
     /// Channel ids, in site order.
     pub channels: Vec<u16>,
     /// The weight of each (a row of P, or 1 for a plain sum).
@@ -124,7 +124,7 @@ fn shares(site: &Site, cal: Option<&Calibration>, k: usize, gauges: &[u16]) -> V
 }
 
 /// The transverse share matrix of a group (gauges × lanes) and its 2-norm condition number.
-pub fn share_matrix(
+pub(crate) fn share_matrix(
     site: &Site,
     cal: Option<&Calibration>,
     members: &[usize],
@@ -146,7 +146,7 @@ pub fn share_matrix(
 }
 
 /// Every lane's weights (site lane order) for `site` under `cal`.
-pub fn lane_weights(site: &Site, cal: Option<&Calibration>) -> Vec<LaneWeights> {
+pub(crate) fn lane_weights(site: &Site, cal: Option<&Calibration>) -> Vec<LaneWeights> {
     (0..site.lanes.len())
         .map(|k| {
             let lane = &site.lanes[k];
