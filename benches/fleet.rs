@@ -51,6 +51,7 @@ fn backlog(n: usize) -> Vec<VehicleRow> {
                 flags: WarningFlags(0),
                 truth_id: None,
             },
+            selfcal_factor: None,
         })
         .collect()
 }

@@ -295,6 +295,7 @@ async fn batch_with_checkpoint_rejects_and_truth_is_atomic_and_idempotent() {
         rejected: &rejected,
         truths: &truths,
         checkpoint: Some(&cp),
+        selfcal_factors: &[],
     };
     let c = store.write_batch(batch).await.unwrap();
     assert_eq!(

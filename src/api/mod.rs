@@ -61,6 +61,7 @@ pub fn router(state: AppState) -> Router {
         .route("/alarms/{id}", get(alarms::one))
         .route("/alarms/{id}/ack", post(alarms::ack))
         .route("/calibration", get(calibration::active))
+        .route("/calibration/selfcal", get(calibration::selfcal))
         .route(
             "/calibrations",
             get(calibration::list).post(calibration::upload),

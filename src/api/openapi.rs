@@ -302,6 +302,8 @@ pub fn document(server: &str) -> Value {
                   ("422", error("Invalid `by` (empty, over 100 characters, or not printable)"))]) },
             "/api/v1/calibration": { "get": get("The active calibration", vec![], r("Calibration"),
                 &[("404", error("No calibration is active"))]) },
+            "/api/v1/calibration/selfcal": { "get": get("The steer-axle self-calibration of the reported weights, per lane",
+                vec![], r("SelfCalibration"), &[]) },
             "/api/v1/calibrations": {
                 "get": get("Every calibration version, newest first, without data", vec![],
                     obj(json!({"items": arr(r("Calibration"))})), &[]),
@@ -359,6 +361,21 @@ fn components() -> Value {
             "free_vibration_hz": or_null("number"), "flags": {"type": "integer", "minimum": 0},
             "truth_id": or_null("integer"), "axle_count": {"type": "integer", "minimum": 0},
             "flag_names": arr(json!({"type": "string"})),
+            "selfcal_factor": or_null("number"),
+            "reported": obj(json!({"selfcal_factor": num, "gvw_n": or_null("number"),
+                "axle_loads_n": arr(or_null("number"))})),
+        })),
+        "SelfCalibration": obj(json!({
+            "enabled": {"type": "boolean"}, "window": {"type": "integer", "minimum": 0},
+            "max_correction": num, "calibration_id": or_null("integer"),
+            "lanes": arr(obj(json!({
+                "lane": {"type": "integer", "minimum": 0, "maximum": 255}, "correction": num,
+                "drift": or_null("number"), "drift_exceeded": {"type": "boolean"},
+                "median_n": or_null("number"), "reference_n": or_null("number"),
+                "trucks_in_window": {"type": "integer", "minimum": 0},
+                "window": {"type": "integer", "minimum": 0},
+                "trucks_since_reset": {"type": "integer", "minimum": 0},
+            }))),
         })),
         "IngestStatus": obj(json!({
             "source": {"type": "string"}, "speed_factor": or_null("number"), "started_ns": int,

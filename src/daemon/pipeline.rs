@@ -85,6 +85,9 @@ pub struct Batch {
     /// Where a restart continues once this batch is committed (`None`: where the previous
     /// batch said; no clean cut was found since).
     pub resume: Option<ResumePoint>,
+    /// A new calibration took over before `vehicles[i]` for each `i` here (`i` may be
+    /// `vehicles.len()`: after the last): the self-calibration starts again there.
+    pub calibration_swaps: Vec<usize>,
 }
 
 impl Batch {
@@ -95,6 +98,7 @@ impl Batch {
             && self.truths.is_empty()
             && self.blocks == 0
             && self.temperatures.is_empty()
+            && self.calibration_swaps.is_empty()
     }
 
     fn events(&self) -> usize {
@@ -189,6 +193,7 @@ impl WimStage {
         std::mem::swap(&mut engine, &mut self.engine);
         let tail = engine.flush();
         self.absorb(tail);
+        self.batch.calibration_swaps.push(self.batch.vehicles.len());
         self.engine.restore_zero_state(&engine.zero_state())?;
         // Records from here on are weighed with other lines: no cut from before stays valid.
         self.pending.clear();

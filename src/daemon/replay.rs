@@ -149,6 +149,9 @@ pub async fn replay_to_store(
                 rejected: &batch.rejected,
                 truths: &batch.truths,
                 checkpoint: None,
+                // `replay` weighs a recording into a database as the campaign made it: no
+                // self-calibration (the daemon's, `bridgewatch run`, docs/calibration.md).
+                selfcal_factors: &[],
             })
             .await;
         match counts {

@@ -37,6 +37,7 @@ use crate::model::{NS_PER_S, SourceItem};
 use crate::monitor::Monitor;
 use crate::store::{CalibrationMeta, Store};
 use crate::wim::Calibration;
+use crate::wim::selfcal::{SelfCalibration, SteerParams};
 
 use super::pipeline::{Batch, BatchPolicy, ResumePoint, WimStage};
 use super::source::{self, SimulatorResume, SourceMsg, WeighMsg};
@@ -94,6 +95,7 @@ pub async fn run(
             replayed: Vec::new(),
         })
     });
+    let saved_selfcal = saved.as_ref().and_then(|s| s.selfcal.clone());
     let monitor = match saved {
         Some(s) => match Monitor::from_state(config.monitor.clone(), s.monitor) {
             Ok(m) => {
@@ -124,6 +126,8 @@ pub async fn run(
 
     // Influence lines: the store's active calibration, or a simulated calibration run.
     let calibration = active_or_simulated_calibration(&config, &store).await?;
+    let active_id = store.active_calibration().await?.map(|c| c.id);
+    let selfcal = selfcal_state(&config, saved_selfcal, active_id);
 
     let live = Arc::new(Live::new(Duration::from_secs_f64(cfg.stale_after_s)));
     let kind = cfg.source.kind();
@@ -246,7 +250,8 @@ pub async fn run(
         lost,
         checkpoint.as_ref(),
         resume_point,
-    );
+    )
+    .with_selfcal(selfcal);
 
     // Shutdown: stop the source; everything downstream drains.
     let (down_tx, mut down_rx) = watch::channel(false);
@@ -561,6 +566,7 @@ async fn handle_command(cmd: ControlCommand, writer: &mut Writer, weigh_tx: &Syn
                     ))
                 })?;
                 store.activate_calibration(id).await?;
+                writer.calibration_sent(id);
                 // In stream order on the weighing thread's channel; sent from a blocking task so
                 // that a full channel cannot stall the writer the weighing thread waits on.
                 let tx = weigh_tx.clone();
@@ -572,6 +578,38 @@ async fn handle_command(cmd: ControlCommand, writer: &mut Writer, weigh_tx: &Syn
             .await;
             let _ = reply.send(r);
         }
+    }
+}
+
+/// The self-calibration to start with: the checkpoint's, if it follows the active calibration
+/// with the configured window and bound; otherwise a new one (the references are learnt again:
+/// a calibration installed while the daemon was down, or new parameters).
+fn selfcal_state(
+    config: &Config,
+    saved: Option<SelfCalibration>,
+    active_id: Option<i64>,
+) -> Option<SelfCalibration> {
+    let c = config.monitor.selfcal;
+    if !c.enabled {
+        return None;
+    }
+    let params = SteerParams {
+        window: c.window,
+        max_correction: c.max_correction,
+    };
+    match saved {
+        Some(s) if s.params() == params && s.calibration_id() == active_id => {
+            tracing::info!("self-calibration restored from the checkpoint");
+            Some(s)
+        }
+        Some(_) => {
+            tracing::info!(
+                calibration = ?active_id,
+                "another calibration or other [monitor.selfcal] parameters since the checkpoint: the self-calibration starts again"
+            );
+            Some(SelfCalibration::new(params, active_id))
+        }
+        None => Some(SelfCalibration::new(params, active_id)),
     }
 }
 

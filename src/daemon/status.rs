@@ -39,6 +39,23 @@ pub struct Live {
     stale_after: Duration,
     /// Wall and data time of the first block of a paced source (the pace schedule's origin).
     pace_origin: Mutex<Option<(i64, i64)>>,
+    /// The steer-axle self-calibration as last committed (`GET /api/v1/calibration/selfcal`).
+    selfcal: RwLock<SelfCalView>,
+}
+
+/// The self-calibration as the API shows it: per lane, the correction applied to the reported
+/// weights, the trucks in the window, the reference and `drift_exceeded` (docs/api.md).
+#[derive(Debug, Serialize, Clone, Default, PartialEq)]
+pub struct SelfCalView {
+    /// `[monitor.selfcal] enabled`: when false, reported weights are the stored strain weights.
+    pub enabled: bool,
+    /// Trucks per lane in the running median.
+    pub window: usize,
+    /// The bound of |correction − 1|.
+    pub max_correction: f64,
+    /// The stored calibration the references belong to.
+    pub calibration_id: Option<i64>,
+    pub lanes: Vec<crate::wim::selfcal::LaneStatus>,
 }
 
 impl Default for Live {
@@ -58,6 +75,23 @@ impl Live {
             ingest: RwLock::default(),
             stale_after,
             pace_origin: Mutex::new(None),
+            selfcal: RwLock::default(),
+        }
+    }
+
+    /// A copy of the self-calibration's state.
+    pub fn selfcal(&self) -> SelfCalView {
+        match self.selfcal.read() {
+            Ok(g) => g.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// Replaces it (for the daemon's writer, after a commit).
+    pub fn set_selfcal(&self, v: SelfCalView) {
+        match self.selfcal.write() {
+            Ok(mut g) => *g = v,
+            Err(p) => *p.into_inner() = v,
         }
     }
 
@@ -237,6 +271,10 @@ pub struct Metrics {
     ship_rows: Counter,
     ship_failures: Counter,
     ship_last_success: Gauge<f64, AtomicU64>,
+    selfcal_correction: Family<Labels, Gauge<f64, AtomicU64>>,
+    selfcal_drift: Family<Labels, Gauge<f64, AtomicU64>>,
+    selfcal_drift_exceeded: Family<Labels, Gauge>,
+    selfcal_trucks: Family<Labels, Gauge>,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -276,6 +314,10 @@ impl Metrics {
             ship_rows: Counter::default(),
             ship_failures: Counter::default(),
             ship_last_success: Gauge::default(),
+            selfcal_correction: Family::default(),
+            selfcal_drift: Family::default(),
+            selfcal_drift_exceeded: Family::default(),
+            selfcal_trucks: Family::default(),
         };
         // The text encoder appends `_total` to counters.
         registry.register(
@@ -369,7 +411,45 @@ impl Metrics {
             "Wall clock (Unix s) of the last committed shipment",
             m.ship_last_success.clone(),
         );
+        registry.register(
+            "bridgewatch_selfcal_correction",
+            "Steer-axle self-calibration: the factor reported weights are divided by, per lane \
+             (the monitor's statistics never use it)",
+            m.selfcal_correction.clone(),
+        );
+        registry.register(
+            "bridgewatch_selfcal_drift",
+            "Steer-axle self-calibration: median steer load of the window / reference - 1, per lane",
+            m.selfcal_drift.clone(),
+        );
+        registry.register(
+            "bridgewatch_selfcal_drift_exceeded",
+            "1 while a lane's steer-axle drift is beyond [monitor.selfcal] max_correction",
+            m.selfcal_drift_exceeded.clone(),
+        );
+        registry.register(
+            "bridgewatch_selfcal_window_trucks",
+            "Tracked 5-axle articulated trucks in the lane's self-calibration window",
+            m.selfcal_trucks.clone(),
+        );
         Metrics { registry, ..m }
+    }
+
+    /// The self-calibration's lanes after a commit.
+    pub fn set_selfcal(&self, lanes: &[crate::wim::selfcal::LaneStatus]) {
+        for l in lanes {
+            let key = label("lane", l.lane.to_string());
+            self.selfcal_correction.get_or_create(&key).set(l.correction);
+            self.selfcal_drift
+                .get_or_create(&key)
+                .set(l.drift.unwrap_or(0.0));
+            self.selfcal_drift_exceeded
+                .get_or_create(&key)
+                .set(i64::from(l.drift_exceeded));
+            self.selfcal_trucks
+                .get_or_create(&key)
+                .set(i64::try_from(l.trucks_in_window).unwrap_or(i64::MAX));
+        }
     }
 
     /// The fleet shipper's backlog after a cycle, per stream.

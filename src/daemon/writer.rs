@@ -20,6 +20,9 @@ use crate::config::Site;
 use crate::monitor::alarms::{AlarmEvent, AlarmState};
 use crate::monitor::{Monitor, MonitorState};
 use crate::store::{AlarmStatus, AlertNotice, Checkpoint, IngestBatch, Store};
+use crate::wim::selfcal::{DriftTransition, SelfCalibration};
+
+use super::status::SelfCalView;
 
 use super::pipeline::{Batch, ResumePoint};
 
@@ -41,6 +44,10 @@ pub struct SavedState {
     /// then it continues after `last_block_ns` with a fresh engine).
     #[serde(default)]
     pub resume: Option<ResumePoint>,
+    /// The steer-axle self-calibration, committed with the records it has seen (absent when
+    /// off, and in checkpoints written before it).
+    #[serde(default)]
+    pub selfcal: Option<SelfCalibration>,
 }
 
 /// A monitor alarm event as the outbox notice of its transition. Only transitions an operator
@@ -112,6 +119,16 @@ pub struct Writer {
     resume: Option<ResumePoint>,
     /// Vehicles the monitor counted before the restart, emitted again by the resumed stage.
     replayed: HashSet<(u8, i64)>,
+    /// The steer-axle self-calibration of the reported weights (`None`: off).
+    selfcal: Option<SelfCalibration>,
+    /// The id of the calibration the weighing thread was last told to use (the trackers take it
+    /// at the swap, in stream order).
+    next_calibration_id: Option<i64>,
+}
+
+/// The alarm rule of a lane's self-calibration drift (one open alarm per lane).
+pub fn selfcal_rule(lane: u8) -> String {
+    format!("selfcal_drift_lane{lane}")
 }
 
 impl Writer {
@@ -146,6 +163,97 @@ impl Writer {
             position: checkpoint.map_or((None, None), |c| (c.last_seq, c.last_block_ns)),
             resume,
             replayed,
+            selfcal: None,
+            next_calibration_id: None,
+        }
+    }
+
+    /// Turns the self-calibration on with this state (restored from the checkpoint or new).
+    pub fn with_selfcal(mut self, selfcal: Option<SelfCalibration>) -> Self {
+        self.next_calibration_id = selfcal.as_ref().and_then(|s| s.calibration_id());
+        self.selfcal = selfcal;
+        self.publish_selfcal();
+        self
+    }
+
+    /// The calibration `id` was sent to the weighing thread: the trackers reset to it where the
+    /// swap falls in the stream.
+    pub fn calibration_sent(&mut self, id: i64) {
+        self.next_calibration_id = Some(id);
+    }
+
+    /// The self-calibration's state as the API shows it.
+    pub fn selfcal_view(&self) -> SelfCalView {
+        let cfg = self.monitor.config().selfcal;
+        match &self.selfcal {
+            Some(s) => SelfCalView {
+                enabled: true,
+                window: s.params().window,
+                max_correction: s.params().max_correction,
+                calibration_id: s.calibration_id(),
+                lanes: s.status(),
+            },
+            None => SelfCalView {
+                enabled: false,
+                window: cfg.window,
+                max_correction: cfg.max_correction,
+                calibration_id: None,
+                lanes: Vec::new(),
+            },
+        }
+    }
+
+    fn publish_selfcal(&self) {
+        let v = self.selfcal_view();
+        self.metrics.set_selfcal(&v.lanes);
+        self.live.set_selfcal(v);
+    }
+
+    /// A drift transition as the alarm notice of a warning (a thing to look at: a calibration
+    /// check, or a stiffness change the monitor's own indicators will judge).
+    fn selfcal_notice(&self, t: DriftTransition, at_ns: i64) -> AlertNotice {
+        let bound = self
+            .selfcal
+            .as_ref()
+            .map_or(f64::NAN, |s| s.params().max_correction);
+        let mut labels = std::collections::BTreeMap::new();
+        labels.insert("severity".into(), "warning".into());
+        labels.insert("lane".into(), t.lane.to_string());
+        labels.insert("statistic".into(), "selfcal_steer_median".into());
+        labels.insert("site".into(), self.site.name.clone());
+        let mut annotations = std::collections::BTreeMap::new();
+        annotations.insert(
+            "summary".into(),
+            format!(
+                "lane {}: the steer-axle median of 5-axle articulated trucks drifted {:+.1} % \
+                 from its reference (bound ±{:.1} %)",
+                t.lane,
+                100.0 * t.drift,
+                100.0 * bound
+            ),
+        );
+        annotations.insert(
+            "description".into(),
+            "Not absorbed: reported weights are corrected by the bound at most, the damage \
+             indicators use the campaign's calibration. Check the calibration (a campaign) and \
+             the stiffness indicators."
+                .into(),
+        );
+        AlertNotice {
+            alarm_id: None,
+            rule: selfcal_rule(t.lane),
+            bin: None,
+            state: if t.exceeded {
+                AlarmStatus::Firing
+            } else {
+                AlarmStatus::Resolved
+            },
+            value: t.drift,
+            threshold: bound,
+            labels,
+            annotations,
+            at_ns,
+            by: None,
         }
     }
 
@@ -155,6 +263,7 @@ impl Writer {
             monitor: self.monitor.state().clone(),
             origin_unix_s: self.origin_unix_s,
             resume: self.resume.clone(),
+            selfcal: self.selfcal.clone(),
         };
         Checkpoint {
             state: serde_json::to_value(&saved).unwrap_or(serde_json::Value::Null),
@@ -193,7 +302,32 @@ impl Writer {
         for (ri, ti) in crate::harness::match_keys(&keys, &known) {
             batch.vehicles[ri].0.truth_id = Some(self.recent_truths[ti].0);
         }
-        for (record, _) in &mut batch.vehicles {
+        // The self-calibration sees what the monitor sees, in the same order, and only gives
+        // each record the factor its *reported* weights are divided by: the monitor keeps the
+        // campaign's weights (docs/calibration.md, "Between campaigns").
+        let mut factors = Vec::new();
+        let mut drifts: Vec<(DriftTransition, i64)> = Vec::new();
+        let n_vehicles = batch.vehicles.len();
+        for i in 0..=n_vehicles {
+            if batch.calibration_swaps.contains(&i) {
+                let at = batch
+                    .vehicles
+                    .get(i)
+                    .or(batch.vehicles.last())
+                    .map_or(batch.last_block_ns.unwrap_or(0), |(r, _)| r.time_ns);
+                let id = self.next_calibration_id;
+                if let Some(sc) = &mut self.selfcal {
+                    let resolved = sc.reset(id, 0.0);
+                    tracing::info!(
+                        calibration = ?id,
+                        "new calibration: the self-calibration learns its references again"
+                    );
+                    drifts.extend(resolved.into_iter().map(|t| (t, at)));
+                }
+            }
+            let Some((record, _)) = batch.vehicles.get(i) else {
+                break;
+            };
             if self.replayed.remove(&(record.lane, record.time_ns)) {
                 continue;
             }
@@ -204,6 +338,23 @@ impl Writer {
                     notices.push(n);
                 }
             }
+            if let Some(sc) = &mut self.selfcal {
+                let a = sc.push(record);
+                factors.push((record.lane, record.time_ns, a.factor));
+                if let Some(t) = a.transition {
+                    if t.exceeded {
+                        tracing::warn!(
+                            lane = t.lane,
+                            drift = t.drift,
+                            "self-calibration drift beyond its bound: reported, not absorbed"
+                        );
+                    }
+                    drifts.push((t, record.time_ns));
+                }
+            }
+        }
+        for (t, at) in drifts {
+            notices.push(self.selfcal_notice(t, at));
         }
         for n in &notices {
             retry("recording an alarm", || self.alerter.notify(n)).await;
@@ -222,10 +373,14 @@ impl Writer {
                 rejected: &batch.rejected,
                 truths: &batch.truths,
                 checkpoint,
+                selfcal_factors: &factors,
             })
         })
         .await;
         let inserted = counts.vehicles.inserted;
+        if self.selfcal.is_some() {
+            self.publish_selfcal();
+        }
         self.summary.blocks += batch.blocks;
         self.summary.vehicles += inserted;
         // Only what this batch stored for the first time: the records a resumed stage weighs

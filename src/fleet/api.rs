@@ -252,6 +252,8 @@ fn vehicle_from_pg(r: &sqlx::postgres::PgRow) -> Result<VehicleRow, sqlx::Error>
             flags: WarningFlags(r.try_get::<i64, _>("flags")? as u32),
             truth_id: r.try_get::<Option<i64>, _>("truth_id")?.map(|t| t as u64),
         },
+        // The central schema does not carry the edge's self-calibration factor.
+        selfcal_factor: None,
     })
 }
 

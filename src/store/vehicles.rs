@@ -35,6 +35,9 @@ pub struct IngestBatch<'a> {
     pub rejected: &'a [RejectedEvent],
     pub truths: &'a [VehicleTruth],
     pub checkpoint: Option<&'a Checkpoint>,
+    /// The self-calibration factor of vehicles of this batch, by natural key `(lane, time_ns)`:
+    /// set on the rows this batch inserts (a duplicate keeps the factor of its first copy).
+    pub selfcal_factors: &'a [(u8, i64, f64)],
 }
 
 /// Counts per table of an [`IngestBatch`].
@@ -57,6 +60,10 @@ pub struct VehicleRow {
     pub id: i64,
     #[serde(flatten)]
     pub record: VehicleRecord,
+    /// The self-calibration factor in force when it was weighed (reported weights are the
+    /// strain weights divided by it); `None`: no self-calibration.
+    #[serde(default)]
+    pub selfcal_factor: Option<f64>,
 }
 
 /// Keyset-paging position: the (time_ns, lane) of the last row of the previous page.
@@ -121,7 +128,7 @@ pub struct DayCount {
 pub(super) const VEHICLE_COLUMNS: &str = "id, time_ns, lane, speed_mps, spacings_m, class, temperature_c, \
      strain_axle_loads_n, strain_gvw_n, strain_reduced_chi2, strain_condition_number, \
      strain_regularisation, acc_axle_loads_n, acc_gvw_n, acc_reduced_chi2, acc_condition_number, \
-     acc_regularisation, free_vibration_hz, flags, truth_id";
+     acc_regularisation, free_vibration_hz, flags, truth_id, selfcal_factor";
 const VEHICLE_BINDS: usize = 20;
 
 /// A vehicle as SQLite holds it (JSON arrays as text, flags as an integer).
@@ -147,6 +154,7 @@ pub(super) struct VehicleSql {
     free_vibration_hz: Option<f64>,
     flags: i64,
     truth_id: Option<i64>,
+    selfcal_factor: Option<f64>,
 }
 
 impl VehicleSql {
@@ -182,6 +190,7 @@ impl VehicleSql {
                 flags: WarningFlags(self.flags as u32),
                 truth_id: self.truth_id.map(|t| t as u64),
             },
+            selfcal_factor: self.selfcal_factor,
         })
     }
 }
@@ -384,6 +393,17 @@ impl Store {
     pub async fn write_batch(&self, batch: IngestBatch<'_>) -> Result<BatchCounts, StoreError> {
         let mut tx = self.write_tx().await?;
         let (vehicles, inserted_lanes) = insert_vehicles_returning(&mut tx, batch.vehicles).await?;
+        for &(lane, time_ns, factor) in batch.selfcal_factors {
+            sqlx::query(
+                "UPDATE vehicles SET selfcal_factor = ? \
+                 WHERE lane = ? AND time_ns = ? AND selfcal_factor IS NULL",
+            )
+            .bind(finite(factor))
+            .bind(i64::from(lane))
+            .bind(time_ns)
+            .execute(&mut *tx)
+            .await?;
+        }
         let (rejected, inserted_reasons) =
             insert_rejected_returning(&mut tx, batch.rejected).await?;
         let counts = BatchCounts {

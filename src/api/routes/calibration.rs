@@ -33,6 +33,13 @@ pub struct CalibrationList {
     pub items: Vec<CalibrationRow>,
 }
 
+/// `GET /api/v1/calibration/selfcal`: the steer-axle self-calibration as last committed — per
+/// lane the correction applied to the reported weights, the trucks in the window, the reference
+/// and `drift_exceeded` (docs/calibration.md, "Between campaigns").
+pub async fn selfcal(State(st): State<AppState>) -> Json<crate::daemon::status::SelfCalView> {
+    Json(st.live.selfcal())
+}
+
 /// `GET /api/v1/calibrations`
 pub async fn list(State(st): State<AppState>) -> Result<Json<CalibrationList>, ApiError> {
     Ok(Json(CalibrationList {

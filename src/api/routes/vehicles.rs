@@ -100,20 +100,42 @@ pub fn check_limit(limit: Option<u32>, default: u32, max: u32) -> Result<u32, Ap
     }
 }
 
-/// One vehicle as the API shows it: the stored record plus the names of its warning flags.
+/// One vehicle as the API shows it: the stored record plus the names of its warning flags and
+/// its reported weights.
 #[derive(Debug, Serialize)]
 pub struct VehicleView {
     #[serde(flatten)]
     pub vehicle: VehicleRow,
     pub axle_count: usize,
     pub flag_names: Vec<&'static str>,
+    pub reported: ReportedWeights,
+}
+
+/// The weights an operator is given: the strain weights divided by the self-calibration factor
+/// in force when the vehicle was weighed (1 without self-calibration). `strain` stays what the
+/// campaign's calibration made, which the damage indicators use.
+#[derive(Debug, Serialize)]
+pub struct ReportedWeights {
+    pub selfcal_factor: f64,
+    pub gvw_n: f64,
+    pub axle_loads_n: Vec<f64>,
 }
 
 impl From<VehicleRow> for VehicleView {
     fn from(vehicle: VehicleRow) -> Self {
+        let f = vehicle
+            .selfcal_factor
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .unwrap_or(1.0);
+        let s = &vehicle.record.strain;
         Self {
             axle_count: vehicle.record.axle_count(),
             flag_names: vehicle.record.flags.names(),
+            reported: ReportedWeights {
+                selfcal_factor: f,
+                gvw_n: s.gvw_n / f,
+                axle_loads_n: s.axle_loads_n.iter().map(|w| w / f).collect(),
+            },
             vehicle,
         }
     }

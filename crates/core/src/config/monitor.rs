@@ -330,6 +330,31 @@ pub struct MonitorConfig {
     /// Alarm rules; `[[monitor.alarm]]` in TOML.
     #[serde(rename = "alarm")]
     pub alarms: Vec<AlarmRule>,
+    /// The steer-axle self-calibration of the *reported* weights (`[monitor.selfcal]`); the
+    /// monitor's statistics never see it (docs/calibration.md, "Between campaigns").
+    pub selfcal: SelfCalConfig,
+}
+
+/// The `[monitor.selfcal]` section: the daemon's steer-axle self-calibration (`wim::selfcal`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelfCalConfig {
+    /// Track and correct (default true).
+    pub enabled: bool,
+    /// Tracked 5-axle articulated trucks per lane in the running median (default 200).
+    pub window: usize,
+    /// Largest |correction − 1| applied; a larger drift raises `drift_exceeded` (default 0.05).
+    pub max_correction: f64,
+}
+
+impl Default for SelfCalConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            window: 200,
+            max_correction: 0.05,
+        }
+    }
 }
 
 impl Default for MonitorConfig {
@@ -349,6 +374,7 @@ impl Default for MonitorConfig {
             histogram_bars: 32,
             snapshot_every: 10,
             alarms: default_rules(),
+            selfcal: SelfCalConfig::default(),
         }
     }
 }
@@ -418,6 +444,15 @@ impl MonitorConfig {
         let mut out = Vec::new();
         if self.statistics.is_empty() {
             out.push("statistics must name at least one statistic".into());
+        }
+        if self.selfcal.window == 0 {
+            out.push("selfcal.window must be at least 1 truck".into());
+        }
+        if !(0.0..1.0).contains(&self.selfcal.max_correction) {
+            out.push(format!(
+                "selfcal.max_correction must be in [0, 1), got {}",
+                self.selfcal.max_correction
+            ));
         }
         self.population.validate("population", &mut out);
         self.frequency_population
