@@ -108,7 +108,13 @@ fn vehicle_json(rows: &[VehicleRow]) -> Vec<serde_json::Value> {
     rows.iter()
         .map(|v| {
             // NaN and ∞ have no JSON form: compare their bits through a debug string.
-            serde_json::json!({ "row": v, "bits": format!("{:?}", bits(&v.record)) })
+            // The central schema does not carry the edge's self-calibration factor
+            // (`selfcal_factor`, docs/calibration.md): the row's id and record are compared.
+            serde_json::json!({
+                "id": v.id,
+                "record": v.record,
+                "bits": format!("{:?}", bits(&v.record)),
+            })
         })
         .collect()
 }
