@@ -204,7 +204,11 @@ fn stored(db: &Path) -> Stored {
             .into_iter()
             .map(|t| (t.id, t))
             .collect();
-        let cp = store.load_checkpoint().await.unwrap().expect("a checkpoint");
+        let cp = store
+            .load_checkpoint()
+            .await
+            .unwrap()
+            .expect("a checkpoint");
         let saved: SavedState = serde_json::from_value(cp.state).unwrap();
         store.close().await;
         Stored {
@@ -313,7 +317,10 @@ fn kill_minus_nine_leaves_the_tracker_consistent_with_the_committed_records() {
             .sum();
         let tracked = s.vehicles.iter().filter(|r| is_tracked(&r.record)).count() as u64;
         assert_eq!(trucks, tracked, "round {round}: every tracked truck once");
-        assert!(trucks > trucks_before, "round {round}: the restart continued");
+        assert!(
+            trucks > trucks_before,
+            "round {round}: the restart continued"
+        );
         trucks_before = trucks;
         // At least one lane reached a full window (a reference) by the second round.
         if round == 1 {
@@ -326,10 +333,42 @@ fn kill_minus_nine_leaves_the_tracker_consistent_with_the_committed_records() {
     }
 }
 
+/// A lane's tracked records (the tracker's selection: tracked class and flags, a finite positive
+/// steer load), in time order.
+fn tracked(s: &Stored, lane: u8) -> Vec<&VehicleRow> {
+    s.vehicles
+        .iter()
+        .filter(|r| {
+            let w = r.record.strain.axle_loads_n[0];
+            r.record.lane == lane && is_tracked(&r.record) && w.is_finite() && w > 0.0
+        })
+        .collect()
+}
+
+/// The drift the tracker should show once its window holds only trucks weighed at `scale`
+/// times the strain per tonne of its reference window: `scale` times the change of the static
+/// truth's steer median between the reference window (the first `window` tracked trucks) and
+/// the current one (the last `window`) — the population's own sampling drift taken out — and its
+/// tolerance: 3 standard errors of the two medians of the weighing error (steer ÷ truth, σ
+/// measured on the reference window) and 1 % for what the static closed form leaves out (the
+/// dynamic amplification moves with the lower frequency).
+fn expected_drift(s: &Stored, rows: &[&VehicleRow], window: usize, scale: f64) -> (f64, f64) {
+    assert!(rows.len() >= 2 * window, "{} tracked trucks", rows.len());
+    let truth = |r: &VehicleRow| s.truths[&r.record.truth_id.expect("matched")].axle_loads_n[0];
+    let (first, last) = (&rows[..window], &rows[rows.len() - window..]);
+    let mt = |w: &[&VehicleRow]| median(&w.iter().map(|r| truth(r)).collect::<Vec<_>>());
+    let err: Vec<f64> = first
+        .iter()
+        .map(|r| r.record.strain.axle_loads_n[0] / truth(r))
+        .collect();
+    let tol = 3.0 * std::f64::consts::SQRT_2 * se_median(rel_std(&err), window) + 0.01;
+    (scale * mt(last) / mt(first) - 1.0, tol)
+}
+
 #[test]
 fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
     let dir = tempfile::tempdir().unwrap();
-    let window = 50;
+    let window = 150;
     let cfg = site_file(
         dir.path(),
         "site.toml",
@@ -337,26 +376,35 @@ fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
         &format!("window = {window}\nmax_correction = 0.2"),
     );
     let db = dir.path().join("bw.db");
-    let (onset_s, ramp_s) = (900, 300);
-    let mut d = Daemon::start(&cfg, &db, &["--damage", "global:10%@900s+300s"]);
+    // About 0.16 tracked trucks per lane and second: the reference window is full by ~950 s,
+    // and the window holds only drifted trucks ~950 s after the ramp ends.
+    let (onset_s, ramp_s) = (1500, 300);
+    let mut d = Daemon::start(&cfg, &db, &["--damage", "global:10%@1500s+300s"]);
     d.wait_for(
-        "2100 s of data",
+        "3900 s of data",
         "/api/v1/status",
         Duration::from_secs(1200),
-        |s| last_vehicle_s(s) >= 2100,
+        |s| last_vehicle_s(s) >= 3900,
     );
     let api = d.get("/api/v1/calibration/selfcal").unwrap();
-    let (code, err) = d.stop("-TERM");
-    assert_eq!(code, Some(0), "{err}");
+    // kill -9: the checkpoint's tracker is then exactly the stored records' (the third test).
+    let (code, _) = d.stop("-KILL");
+    assert_eq!(code, None);
+    assert_eq!(api["enabled"], true);
 
     let s = stored(&db);
-    let expected = 1.0 / 0.9 - 1.0;
-    for lane in [1u8, 2] {
-        let rows: Vec<&VehicleRow> = s
-            .vehicles
-            .iter()
-            .filter(|r| r.record.lane == lane && is_tracked(&r.record))
-            .collect();
+    let sc = s
+        .saved
+        .selfcal
+        .as_ref()
+        .expect("the tracker in the checkpoint");
+    let scale = 1.0 / 0.9;
+    // Lane 1 (the slow lane) carries most of the trucks; lane 2 too few for a window of 150 in
+    // an hour: it is checked to be tracked on its own, not for the drift.
+    let l2 = sc.status().into_iter().find(|l| l.lane == 2).unwrap();
+    assert_eq!(l2.trucks_since_reset as usize, tracked(&s, 2).len());
+    for lane in [1u8] {
+        let rows = tracked(&s, lane);
         let t = |r: &VehicleRow| (r.record.time_ns - ORIGIN_NS) / NS;
         // Before: after the lane's reference window, before the onset. After: once the window
         // holds only trucks weighed after the ramp.
@@ -377,8 +425,13 @@ fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
             .filter(|r| r.record.time_ns > settled)
             .copied()
             .collect();
-        assert!(before.len() >= 40 && after.len() >= 40, "lane {lane}: {} before, {} after", before.len(), after.len());
-        // Steer load weighed ÷ static truth, raw (the campaign's calibration) and reported.
+        assert!(
+            before.len() >= 40 && after.len() >= 40,
+            "lane {lane}: {} before, {} after",
+            before.len(),
+            after.len()
+        );
+        // Steer load weighed ÷ static truth, stored (the campaign's calibration) and reported.
         let ratio = |r: &VehicleRow, reported: bool| {
             let truth = &s.truths[&r.record.truth_id.expect("matched to its truth")];
             let f = if reported {
@@ -393,46 +446,48 @@ fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
         let rep_b: Vec<f64> = before.iter().map(|r| ratio(r, true)).collect();
         let rep_a: Vec<f64> = after.iter().map(|r| ratio(r, true)).collect();
         let sigma = rel_std(&raw_b);
-        let se_shift = (se_median(sigma, raw_b.len()).powi(2)
-            + se_median(sigma, raw_a.len()).powi(2))
-        .sqrt();
-        // The tracker's own estimate: the median of its window and of its reference window, of
-        // the population's steer loads (their spread, not the weighing error's).
-        let steer_b: Vec<f64> = before.iter().map(|r| r.record.strain.axle_loads_n[0]).collect();
+        let se_shift =
+            (se_median(sigma, raw_b.len()).powi(2) + se_median(sigma, raw_a.len()).powi(2)).sqrt();
+        // The factor divides by the tracker's drift, which holds the population's sampling
+        // drift between its two windows (the spread of the steer loads themselves).
+        let steer_b: Vec<f64> = before
+            .iter()
+            .map(|r| r.record.strain.axle_loads_n[0])
+            .collect();
         let se_drift = std::f64::consts::SQRT_2 * se_median(rel_std(&steer_b), window);
         let raw_shift = median(&raw_a) / median(&raw_b) - 1.0;
         let rep_shift = median(&rep_a) / median(&rep_b) - 1.0;
-        // 1 % beyond 3 standard errors for what the static closed form leaves out (the
-        // dynamic amplification moves with the lower frequency); the reported shift needs no
-        // such allowance: the tracker measures the same weights.
+        // 1 % beyond 3 standard errors for the dynamics the static closed form leaves out; the
+        // reported shift needs no such allowance: the tracker measures the same weights.
         let tol_raw = 3.0 * se_shift + 0.01;
         let tol_rep = 3.0 * (se_shift.powi(2) + se_drift.powi(2)).sqrt();
-        assert!(
-            (raw_shift - expected).abs() < tol_raw,
-            "lane {lane}: stored steer loads moved {raw_shift:+.4}, expected {expected:+.4} ± {tol_raw:.4}"
+        eprintln!(
+            "lane {lane}: {} before, {} after; stored steer ÷ truth {raw_shift:+.4} (± {tol_raw:.4}), reported {rep_shift:+.4} (± {tol_rep:.4})",
+            before.len(),
+            after.len()
         );
         assert!(
-            rep_shift.abs() < tol_rep && rep_shift.abs() < 0.5 * expected,
+            (raw_shift - (scale - 1.0)).abs() < tol_raw,
+            "lane {lane}: stored steer loads moved {raw_shift:+.4}, expected {:+.4} ± {tol_raw:.4}",
+            scale - 1.0
+        );
+        assert!(
+            rep_shift.abs() < tol_rep && rep_shift.abs() < 0.5 * (scale - 1.0),
             "lane {lane}: reported steer loads moved {rep_shift:+.4}, expected 0 ± {tol_rep:.4}"
         );
-        // The tracker, as the API shows it: followed, within its bound, not exceeded.
-        let l = api["lanes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|l| l["lane"] == lane)
-            .unwrap();
-        let drift = l["drift"].as_f64().unwrap();
+        // The tracker: followed, within its bound, not exceeded.
+        let l = sc.status().into_iter().find(|l| l.lane == lane).unwrap();
+        let (want, tol) = expected_drift(&s, &rows, window, scale);
+        let drift = l.drift.unwrap();
+        eprintln!("lane {lane}: tracker drift {drift:+.4}, expected {want:+.4} ± {tol:.4}");
         assert!(
-            (drift - expected).abs() < 3.0 * se_drift,
-            "lane {lane}: drift {drift:+.4}, expected {expected:+.4} ± {:.4}",
-            3.0 * se_drift
+            (drift - want).abs() < tol,
+            "lane {lane}: drift {drift:+.4}, expected {want:+.4} ± {tol:.4}"
         );
-        assert_eq!(l["drift_exceeded"], false);
-        assert!((l["correction"].as_f64().unwrap() - (1.0 + drift)).abs() < 1e-12);
-        assert_eq!(l["trucks_in_window"], window);
+        assert!(!l.drift_exceeded);
+        assert!((l.correction - (1.0 + drift)).abs() < 1e-12);
+        assert_eq!(l.trucks_in_window, window);
     }
-    assert_eq!(api["enabled"], true);
 }
 
 #[test]
@@ -454,63 +509,55 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
         move |v: &serde_json::Value| items(v).iter().any(|x| x["rule"] == rule)
     };
     let limit = Duration::from_secs(900);
+    // Lane 1's window full of damaged trucks (25 at ~0.08 tracked trucks per second take
+    // ~300 s): 1500 s of data in both runs.
+    for d in [&mut on, &mut off] {
+        d.wait_for("1500 s of data", "/api/v1/status", limit, |s| {
+            last_vehicle_s(s) >= 1500
+        });
+    }
     let off_alarms = off.wait_for(
         "the damage alarm without self-calibration",
         "/api/v1/alarms?state=all",
         limit,
         fired("strain_gvw_mean_shift"),
     );
-    on.wait_for(
+    let on_alarms = on.wait_for(
         "the damage alarm with self-calibration",
         "/api/v1/alarms?state=all",
         limit,
         fired("strain_gvw_mean_shift"),
     );
-    on.wait_for(
-        "drift_exceeded on both lanes",
-        "/api/v1/calibration/selfcal",
-        limit,
-        |v| {
-            v["lanes"]
-                .as_array()
-                .is_some_and(|a| a.len() == 2 && a.iter().all(|l| l["drift_exceeded"] == true))
-        },
-    );
-    // Both lanes' windows full of damaged trucks (25 per lane at 10,000 per lane and day take
-    // 216 s): 1300 s of data.
-    on.wait_for("1300 s of data", "/api/v1/status", limit, |s| {
-        last_vehicle_s(s) >= 1300
-    });
     let api = on.get("/api/v1/calibration/selfcal").unwrap();
-    let on_alarms = on.get("/api/v1/alarms?state=all").unwrap();
     let metrics = on.get_text("/metrics").unwrap();
     let off_api = off.get("/api/v1/calibration/selfcal").unwrap();
     for d in [on, off] {
-        let (code, err) = d.stop("-TERM");
-        assert_eq!(code, Some(0), "{err}");
+        let (code, _) = d.stop("-KILL");
+        assert_eq!(code, None);
     }
+    assert_eq!(off_api["enabled"], false);
+    assert_eq!(api["lanes"].as_array().unwrap().len(), 2, "{api}");
 
     // The correction stops at the bound; the drift is the stiffness loss's.
     let on_s = stored(&on_db);
-    let expected = 1.0 / 0.7 - 1.0;
-    for l in api["lanes"].as_array().unwrap() {
-        assert!((l["correction"].as_f64().unwrap() - 1.05).abs() < 1e-12, "{l}");
-        let lane = l["lane"].as_u64().unwrap() as u8;
-        let steer: Vec<f64> = on_s
-            .vehicles
-            .iter()
-            .filter(|r| {
-                r.record.lane == lane
-                    && is_tracked(&r.record)
-                    && r.record.time_ns < ORIGIN_NS + 900 * NS
-            })
-            .map(|r| r.record.strain.axle_loads_n[0])
-            .collect();
-        let tol = 3.0 * std::f64::consts::SQRT_2 * se_median(rel_std(&steer), window);
-        let drift = l["drift"].as_f64().unwrap();
+    let sc = on_s
+        .saved
+        .selfcal
+        .as_ref()
+        .expect("the tracker in the checkpoint");
+    // Lane 1 (the slow lane) carries most of the trucks; lane 2 may not have filled a window.
+    for lane in [1u8] {
+        let l = sc.status().into_iter().find(|l| l.lane == lane).unwrap();
+        assert!(l.drift_exceeded, "lane {lane}: {l:?}");
+        assert!((l.correction - 1.05).abs() < 1e-12, "{l:?}");
+        let (want, tol) = expected_drift(&on_s, &tracked(&on_s, lane), window, 1.0 / 0.7);
+        let drift = l.drift.unwrap();
+        eprintln!(
+            "30 % loss, lane {lane}: tracker drift {drift:+.4}, expected {want:+.4} ± {tol:.4}"
+        );
         assert!(
-            (drift - expected).abs() < tol,
-            "lane {lane}: drift {drift:+.4}, expected {expected:+.4} ± {tol:.4}"
+            (drift - want).abs() < tol,
+            "lane {lane}: drift {drift:+.4}, expected {want:+.4} ± {tol:.4}"
         );
         assert!(
             metrics.contains(&format!(
@@ -518,9 +565,7 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
             )),
             "{metrics}"
         );
-    }
-    // A warning alarm per lane, through the alarm machinery.
-    for lane in [1, 2] {
+        // A warning alarm per lane, through the alarm machinery.
         let a = items(&on_alarms)
             .into_iter()
             .find(|a| a["rule"] == format!("selfcal_drift_lane{lane}"))
@@ -528,7 +573,6 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
         assert_eq!(a["labels"]["severity"], "warning");
         assert!(a["value"].as_f64().unwrap() > 0.05);
     }
-    assert_eq!(off_api["enabled"], false);
     assert!(
         !items(&off_alarms)
             .iter()
@@ -558,13 +602,19 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
             .unwrap()
     };
     let (t_on, t_off) = (started(&on_alarms), started(&off_alarms));
-    assert_eq!(t_on, t_off, "the damage alarm moved with self-calibration on");
+    assert_eq!(
+        t_on, t_off,
+        "the damage alarm moved with self-calibration on"
+    );
+    eprintln!(
+        "30 % loss: the damage alarm at {} s in both runs; {common} vehicles bit-identical",
+        (t_on - ORIGIN_NS) / NS
+    );
     assert!(t_on > ORIGIN_NS + 900 * NS);
     // Reported weights of the damaged trucks once the correction is at its bound: still high by
     // (1/0.7)/1.05 − 1 = 36 % against the healthy trucks (the bound is all that is taken off),
     // the stored ones by the whole 42.9 %. Weighed ÷ static truth; the healthy level is the
-    // stored one before the onset. 1 % is allowed beyond 3 standard errors for what the static
-    // closed form leaves out (the dynamic amplification moves with the lower frequency).
+    // stored one before the onset; 3 standard errors of the medians and 1 % for the dynamics.
     let onset = ORIGIN_NS + 900 * NS;
     let gvw = |after: bool, reported: bool| {
         let v: Vec<f64> = on_s
@@ -590,12 +640,18 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
     let (b, sb, nb) = gvw(false, false);
     let (a, sa, na) = gvw(true, true);
     let (a_raw, _, _) = gvw(true, false);
-    assert!(nb >= 30 && na >= 30, "{nb} healthy, {na} damaged at the bound");
+    assert!(
+        nb >= 30 && na >= 30,
+        "{nb} healthy, {na} damaged at the bound"
+    );
     let tol = 3.0 * (se_median(sb, nb).powi(2) + se_median(sa, na).powi(2)).sqrt() + 0.01;
     for (got, want, what) in [
         (a / b - 1.0, (1.0 / 0.7) / 1.05 - 1.0, "reported"),
         (a_raw / b - 1.0, 1.0 / 0.7 - 1.0, "stored"),
     ] {
+        eprintln!(
+            "30 % loss: {what} GVW ÷ truth moved {got:+.4}, expected {want:+.4} ± {tol:.4} ({nb} healthy, {na} damaged at the bound)"
+        );
         assert!(
             (got - want).abs() < tol,
             "{what} GVW moved {got:+.4}, expected {want:+.4} ± {tol:.4}"

@@ -439,7 +439,9 @@ impl Metrics {
     pub fn set_selfcal(&self, lanes: &[crate::wim::selfcal::LaneStatus]) {
         for l in lanes {
             let key = label("lane", l.lane.to_string());
-            self.selfcal_correction.get_or_create(&key).set(l.correction);
+            self.selfcal_correction
+                .get_or_create(&key)
+                .set(l.correction);
             self.selfcal_drift
                 .get_or_create(&key)
                 .set(l.drift.unwrap_or(0.0));

@@ -411,7 +411,10 @@ mod tests {
         assert!((factors[10] - 1.05).abs() < 1e-12 && factors[0] == 1.0);
         let st = sc.status();
         assert!((st[0].drift.unwrap() - 0.2).abs() < 1e-12 && st[0].drift_exceeded);
-        assert_eq!((st[0].trucks_since_reset, st[1].drift_exceeded), (22, false));
+        assert_eq!(
+            (st[0].trucks_since_reset, st[1].drift_exceeded),
+            (22, false)
+        );
         // The state survives JSON (the checkpoint) unchanged.
         let back: SelfCalibration =
             serde_json::from_str(&serde_json::to_string(&sc).unwrap()).unwrap();
