@@ -253,6 +253,7 @@ const ROUTES: &[(&str, &str)] = &[
     ("get", "/api/v1/alarms/{id}"),
     ("post", "/api/v1/alarms/{id}/ack"),
     ("get", "/api/v1/calibration"),
+    ("get", "/api/v1/calibration/selfcal"),
     ("get", "/api/v1/calibrations"),
     ("post", "/api/v1/calibrations"),
     ("get", "/api/v1/calibrations/{id}"),
@@ -1924,4 +1925,74 @@ async fn a_dead_feed_turns_readiness_off() {
     });
     let r = get(&g.app, "/api/v1/ready").await;
     assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+}
+
+#[tokio::test]
+async fn reported_weights_are_the_stored_ones_divided_by_the_selfcal_factor() {
+    let f = fx().await;
+    // Off (a daemon that never published a self-calibration): no lanes.
+    let v = get(&f.app, "/api/v1/calibration/selfcal").await.json();
+    assert_eq!(v["enabled"], false);
+    assert_eq!(v["lanes"], json!([]));
+    // A vehicle stored with a factor of 1.04: `strain` as stored, `reported` = strain ÷ 1.04.
+    let mut r = record(3);
+    r.time_ns += 1;
+    let loads = r.strain.axle_loads_n.clone();
+    let gvw = r.strain.gvw_n;
+    let key = (r.lane, r.time_ns, 1.04);
+    f.store
+        .write_batch(bridgewatch::store::IngestBatch {
+            vehicles: &[(r.clone(), None)],
+            selfcal_factors: &[key],
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    // Weighed again (a resumed stage): the first copy's factor stays.
+    f.store
+        .write_batch(bridgewatch::store::IngestBatch {
+            vehicles: &[(r.clone(), None)],
+            selfcal_factors: &[(r.lane, r.time_ns, 2.0)],
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    let page = get(
+        &f.app,
+        &format!("/api/v1/vehicles?from={}&to={}", r.time_ns, r.time_ns + 1),
+    )
+    .await
+    .json();
+    let item = &page["items"][0];
+    assert_eq!(item["selfcal_factor"], 1.04);
+    assert_eq!(item["strain"]["gvw_n"], gvw);
+    let rep = &item["reported"];
+    assert_eq!(rep["selfcal_factor"], 1.04);
+    assert!((rep["gvw_n"].as_f64().unwrap() - gvw / 1.04).abs() < 1e-9);
+    for (got, want) in rep["axle_loads_n"].as_array().unwrap().iter().zip(&loads) {
+        assert!((got.as_f64().unwrap() - want / 1.04).abs() < 1e-9);
+    }
+    // What the daemon publishes is what the route shows.
+    f.live.set_selfcal(bridgewatch::daemon::status::SelfCalView {
+        enabled: true,
+        window: 200,
+        max_correction: 0.05,
+        calibration_id: Some(1),
+        lanes: vec![bridgewatch::wim::selfcal::LaneStatus {
+            lane: 1,
+            correction: 1.05,
+            drift: Some(0.12),
+            drift_exceeded: true,
+            median_n: Some(67.2e3),
+            reference_n: Some(60e3),
+            trucks_in_window: 200,
+            window: 200,
+            trucks_since_reset: 950,
+        }],
+    });
+    let v = get(&f.app, "/api/v1/calibration/selfcal").await.json();
+    assert_eq!(v["enabled"], true);
+    assert_eq!(v["lanes"][0]["drift_exceeded"], true);
+    assert_eq!(v["lanes"][0]["correction"], 1.05);
+    assert_eq!(v["lanes"][0]["trucks_in_window"], 200);
 }
