@@ -1973,23 +1973,24 @@ async fn reported_weights_are_the_stored_ones_divided_by_the_selfcal_factor() {
         assert!((got.as_f64().unwrap() - want / 1.04).abs() < 1e-9);
     }
     // What the daemon publishes is what the route shows.
-    f.live.set_selfcal(bridgewatch::daemon::status::SelfCalView {
-        enabled: true,
-        window: 200,
-        max_correction: 0.05,
-        calibration_id: Some(1),
-        lanes: vec![bridgewatch::wim::selfcal::LaneStatus {
-            lane: 1,
-            correction: 1.05,
-            drift: Some(0.12),
-            drift_exceeded: true,
-            median_n: Some(67.2e3),
-            reference_n: Some(60e3),
-            trucks_in_window: 200,
+    f.live
+        .set_selfcal(bridgewatch::daemon::status::SelfCalView {
+            enabled: true,
             window: 200,
-            trucks_since_reset: 950,
-        }],
-    });
+            max_correction: 0.05,
+            calibration_id: Some(1),
+            lanes: vec![bridgewatch::wim::selfcal::LaneStatus {
+                lane: 1,
+                correction: 1.05,
+                drift: Some(0.12),
+                drift_exceeded: true,
+                median_n: Some(67.2e3),
+                reference_n: Some(60e3),
+                trucks_in_window: 200,
+                window: 200,
+                trucks_since_reset: 950,
+            }],
+        });
     let v = get(&f.app, "/api/v1/calibration/selfcal").await.json();
     assert_eq!(v["enabled"], true);
     assert_eq!(v["lanes"][0]["drift_exceeded"], true);

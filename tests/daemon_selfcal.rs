@@ -17,6 +17,10 @@
 //!   records, and every stored `selfcal_factor` equals the factor that replay gives: no truck
 //!   lost, none counted twice.
 //!
+//! - `a_new_calibration_resets_the_trackers_where_it_takes_over`: a calibration uploaded and
+//!   activated through the API mid-run: the trackers start again on it (its id, windows and
+//!   references learnt again), committed as such, and kept across a `kill -9`.
+//!
 //! The tolerances are the medians' own standard errors, 1.2533·σ/√n (the asymptotic standard
 //! error of a sample median of a normal population), with σ measured on the run's records.
 
@@ -104,6 +108,7 @@ impl Daemon {
             .args(["--speed", "max"])
             .args(extra)
             .env("RUST_LOG", "info")
+            .env("BRIDGEWATCH_TOKEN", "t0ken")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -657,4 +662,128 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
             "{what} GVW moved {got:+.4}, expected {want:+.4} ± {tol:.4}"
         );
     }
+}
+
+#[test]
+fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = site_file(
+        dir.path(),
+        "site.toml",
+        20_000,
+        "window = 15\nmax_correction = 0.05",
+    );
+    let db = dir.path().join("bw.db");
+    let params = SteerParams {
+        window: 15,
+        max_correction: 0.05,
+    };
+    let vehicles = |s: &serde_json::Value| s["ingest"]["vehicles"].as_u64().unwrap_or(0);
+    let mut d = Daemon::start(&cfg, &db, &[]);
+    let limit = Duration::from_secs(600);
+    // Lane 1 has a reference on calibration 1.
+    d.wait_for(
+        "a reference on lane 1",
+        "/api/v1/calibration/selfcal",
+        limit,
+        |v| {
+            v["lanes"].as_array().is_some_and(|a| {
+                a.iter()
+                    .any(|l| l["lane"] == 1 && !l["reference_n"].is_null())
+            })
+        },
+    );
+    // The same lines uploaded again as calibration 2 and activated.
+    let lines = d.get("/api/v1/calibrations/1").unwrap()["data"].clone();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let url = format!(
+        "http://127.0.0.1:{}/api/v1/calibrations?activate=true&label=again",
+        d.port
+    );
+    let (status, up) = rt.block_on(async {
+        let r = reqwest::Client::new()
+            .post(&url)
+            .bearer_auth("t0ken")
+            .json(&lines)
+            .send()
+            .await
+            .unwrap();
+        (
+            r.status().as_u16(),
+            r.json::<serde_json::Value>().await.unwrap(),
+        )
+    });
+    assert!(status == 200 || status == 201, "{status} {up}");
+    assert_eq!(up["id"], 2, "{up}");
+    let n0 = vehicles(&d.get("/api/v1/status").unwrap());
+    let v = d.wait_for(
+        "the trackers on calibration 2",
+        "/api/v1/calibration/selfcal",
+        limit,
+        |v| v["calibration_id"] == 2,
+    );
+    // Right after the swap no lane has a reference yet, or only one learnt since.
+    for l in v["lanes"].as_array().unwrap() {
+        let n = l["trucks_since_reset"].as_u64().unwrap();
+        assert!(l["reference_n"].is_null() == (n < 15), "{l}");
+    }
+    d.wait_for("40 trucks more", "/api/v1/status", limit, |s| {
+        vehicles(s) >= n0 + 40
+    });
+    let (code, _) = d.stop("-KILL");
+    assert_eq!(code, None);
+
+    // Committed: the trackers follow calibration 2 and have seen exactly the tracked trucks of
+    // their lane since the swap — the last `trucks` of them — as a fresh tracker fed those.
+    let check = |s: &Stored| {
+        let saved = s
+            .saved
+            .selfcal
+            .clone()
+            .expect("the tracker in the checkpoint");
+        assert_eq!(saved.calibration_id(), Some(2));
+        for lane in [1u8, 2] {
+            let rows = tracked(s, lane);
+            let Some(l) = saved.lane(lane) else { continue };
+            let since = &rows[rows.len() - l.trucks as usize..];
+            let mut fresh = SelfCalibration::new(params, Some(2));
+            for r in since {
+                let a = fresh.push(&r.record);
+                assert_eq!(
+                    r.selfcal_factor,
+                    Some(a.factor),
+                    "lane {lane}, vehicle {}",
+                    r.id
+                );
+            }
+            if let Some(f) = fresh.lane(lane) {
+                assert_eq!(f, l, "lane {lane}");
+            } else {
+                assert_eq!(l.trucks, 0);
+            }
+        }
+        saved
+    };
+    let s = stored(&db);
+    let first = check(&s);
+    let lane1 = first.lane(1).unwrap().trucks;
+    assert!(
+        (lane1 as usize) < tracked(&s, 1).len(),
+        "lane 1 was reset: {lane1} of {} tracked trucks since the swap",
+        tracked(&s, 1).len()
+    );
+    // A restart keeps calibration 2's trackers (the active calibration is the one they follow).
+    let mut d = Daemon::start(&cfg, &db, &[]);
+    d.wait_for("20 trucks", "/api/v1/status", limit, |s| vehicles(s) >= 20);
+    let (code, _) = d.stop("-KILL");
+    assert_eq!(code, None);
+    let s = stored(&db);
+    let second = check(&s);
+    assert!(
+        second.lane(1).unwrap().trucks > lane1,
+        "continued, not reset"
+    );
 }
