@@ -408,7 +408,8 @@ fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
     // an hour: it is checked to be tracked on its own, not for the drift.
     let l2 = sc.status().into_iter().find(|l| l.lane == 2).unwrap();
     assert_eq!(l2.trucks_since_reset as usize, tracked(&s, 2).len());
-    for lane in [1u8] {
+    {
+        let lane = 1u8;
         let rows = tracked(&s, lane);
         let t = |r: &VehicleRow| (r.record.time_ns - ORIGIN_NS) / NS;
         // Before: after the lane's reference window, before the onset. After: once the window
@@ -551,7 +552,8 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
         .as_ref()
         .expect("the tracker in the checkpoint");
     // Lane 1 (the slow lane) carries most of the trucks; lane 2 may not have filled a window.
-    for lane in [1u8] {
+    {
+        let lane = 1u8;
         let l = sc.status().into_iter().find(|l| l.lane == lane).unwrap();
         assert!(l.drift_exceeded, "lane {lane}: {l:?}");
         assert!((l.correction - 1.05).abs() < 1e-12, "{l:?}");
