@@ -177,3 +177,27 @@ fn the_published_site_keeps_its_fields_in_order() {
     let value: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(value.as_object().unwrap().len(), keys.len(), "{json}");
 }
+
+#[test]
+fn monitor_selfcal_keys_parse_and_bad_ones_are_named() {
+    let c = Config::from_toml(&default_text(), "x.toml").unwrap();
+    assert_eq!(c.monitor.selfcal, monitor::SelfCalConfig::default());
+    assert!(c.monitor.selfcal.enabled);
+    let t = format!(
+        "{}\n[monitor.selfcal]\nenabled = false\nwindow = 80\nmax_correction = 0.03\n",
+        default_text()
+    );
+    let s = Config::from_toml(&t, "x.toml").unwrap().monitor.selfcal;
+    assert_eq!((s.enabled, s.window, s.max_correction), (false, 80, 0.03));
+    let t = format!(
+        "{}\n[monitor.selfcal]\nwindow = 0\nmax_correction = 1.5\n",
+        default_text()
+    );
+    let p = problems(&t);
+    assert!(p.iter().any(|m| m.contains("selfcal.window")), "{p:?}");
+    assert!(
+        p.iter()
+            .any(|m| m.contains("selfcal.max_correction") && m.contains("1.5")),
+        "{p:?}"
+    );
+}
