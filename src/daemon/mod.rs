@@ -14,6 +14,10 @@ pub(crate) mod source;
 pub mod status;
 pub(crate) mod writer;
 
+/// The checkpoint's saved state (monitor and self-calibration), which tests compare with a
+/// fresh replay of the stored records.
+pub use writer::SavedState;
+
 use crate::config::{SimulatorConfig, Site};
 use crate::wim::Calibration;
 
