@@ -29,7 +29,7 @@ pub struct SiteFile {
     pub daemon: super::daemon::DaemonConfig,
     /// How `bridgewatch import` reads the logger's text exports (`config::import`).
     #[serde(default)]
-    pub import: Option<super::import::ImportSection>,
+    pub import: Option<ImportSection>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -119,10 +119,10 @@ pub struct ChannelSection {
     pub units: String,
     /// The column of this channel in the logger's text exports (`bridgewatch import`).
     #[serde(default)]
-    pub column: Option<super::import::ColumnRef>,
+    pub column: Option<ColumnRef>,
     /// Logger unit in `units` for the text exports, or `"unknown"` (`bridgewatch import`).
     #[serde(default)]
-    pub scale: Option<super::import::ScaleSpec>,
+    pub scale: Option<ScaleSpec>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -569,10 +569,6 @@ impl SiteFile {
         for msg in self.monitor.validate() {
             p.push("monitor", msg);
         }
-        if let Err(msgs) = super::import::ImportConfig::build(self, &channels) {
-            p.0.extend(msgs);
-        }
-
         if !p.0.is_empty() {
             return Err(p.0);
         }
@@ -611,4 +607,57 @@ impl SiteFile {
             daemon: self.daemon.clone(),
         })
     }
+}
+
+/// A column of a text export: its 1-based position in the row, or its header name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ColumnRef {
+    /// 1-based position (the first column is 1).
+    Index(usize),
+    /// The name in the header line (exact, after trimming).
+    Name(String),
+}
+
+impl std::fmt::Display for ColumnRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ColumnRef::Index(i) => write!(f, "column {i}"),
+            ColumnRef::Name(n) => write!(f, "column \"{n}\""),
+        }
+    }
+}
+
+/// A channel's `scale`: the logger unit in the channel's `units`, or `"unknown"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ScaleSpec {
+    Factor(f64),
+    Word(String),
+}
+
+/// `[import] header`: `true`, `false` or `"auto"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum HeaderSpec {
+    Flag(bool),
+    Word(String),
+}
+
+/// The `[import]` section as written.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImportSection {
+    #[serde(default)]
+    pub time_column: Option<ColumnRef>,
+    #[serde(default)]
+    pub time_format: Option<String>,
+    #[serde(default)]
+    pub file_time_format: Option<String>,
+    #[serde(default)]
+    pub separator: Option<String>,
+    #[serde(default)]
+    pub header: Option<HeaderSpec>,
+    #[serde(default)]
+    pub temperature_column: Option<ColumnRef>,
 }

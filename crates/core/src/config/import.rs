@@ -9,63 +9,12 @@
 //! module only validates those keys into an [`ImportConfig`]; reading the files is the service's
 //! `ingest::import`.
 
-use serde::{Deserialize, Serialize};
-
 use super::file::SiteFile;
 use super::{Channel, ConfigError};
 
-/// A column of a text export: its 1-based position in the row, or its header name.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum ColumnRef {
-    /// 1-based position (the first column is 1).
-    Index(usize),
-    /// The name in the header line (exact, after trimming).
-    Name(String),
-}
-
-impl std::fmt::Display for ColumnRef {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ColumnRef::Index(i) => write!(f, "column {i}"),
-            ColumnRef::Name(n) => write!(f, "column \"{n}\""),
-        }
-    }
-}
-
-/// A channel's `scale`: the logger unit in the channel's `units`, or `"unknown"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum ScaleSpec {
-    Factor(f64),
-    Word(String),
-}
-
-/// `[import] header`: `true`, `false` or `"auto"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum HeaderSpec {
-    Flag(bool),
-    Word(String),
-}
-
-/// The `[import]` section as written.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ImportSection {
-    #[serde(default)]
-    pub time_column: Option<ColumnRef>,
-    #[serde(default)]
-    pub time_format: Option<String>,
-    #[serde(default)]
-    pub file_time_format: Option<String>,
-    #[serde(default)]
-    pub separator: Option<String>,
-    #[serde(default)]
-    pub header: Option<HeaderSpec>,
-    #[serde(default)]
-    pub temperature_column: Option<ColumnRef>,
-}
+// The raw shapes of `[import]` and of a channel's `column`/`scale` are part of the site file's
+// schema (`file.rs`); this module turns them into the validated `ImportConfig`.
+pub use super::file::{ColumnRef, HeaderSpec, ImportSection, ScaleSpec};
 
 /// How the time column is written.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -246,10 +246,15 @@ impl Config {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
-        raw.validate().map_err(|problems| ConfigError::Invalid {
+        let invalid = |problems| ConfigError::Invalid {
             path: origin.to_string(),
             problems,
-        })
+        };
+        let config = raw.validate().map_err(invalid)?;
+        // The `[import]` section and the channels' `column`/`scale` are checked against the
+        // validated channels (its settings are taken by `ImportConfig::from_toml`).
+        import::ImportConfig::build(&raw, &config.site.channels).map_err(invalid)?;
+        Ok(config)
     }
 
     /// The default site file (a model of the Šentvid culvert), compiled into the binary.
