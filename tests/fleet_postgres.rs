@@ -30,7 +30,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use bridgewatch::daemon::status::{IngestStatus, Live, Metrics};
-use bridgewatch::fleet::api::{read_alarms, read_overview, read_vehicles};
+use bridgewatch::fleet::api::{TRAFFIC_WINDOW_DAYS, read_alarms, read_overview, read_vehicles};
+use bridgewatch::fleet::central::indicator_states;
 use bridgewatch::fleet::{Central, ShipConfig};
 use bridgewatch::model::{VehicleRecord, WarningFlags, WeighResult};
 use bridgewatch::store::{
@@ -232,6 +233,80 @@ async fn assert_site_equal(store: &Store, central: &Central, site: &str) {
     .await
     .unwrap();
     assert_eq!(cent_cals, edge_cals, "{site}: calibrations");
+    assert_summary_exact(store, central, site).await;
+}
+
+/// The overview's summary of `site` (migration 0002, kept by the shipments) against the edge's
+/// own tables: last data = the edge's newest vehicle, the traffic window = the edge's counts per
+/// day (SQLite's grouping, zero days filled in), open alarms = the edge's unresolved alarms,
+/// indicators = the digest of the edge's newest snapshot; read through the overview's JSON.
+async fn assert_summary_exact(store: &Store, central: &Central, site: &str) {
+    const DAY_NS: i64 = 86_400 * NS;
+    let o = read_overview(central, TRAFFIC_WINDOW_DAYS, Duration::from_secs(3600))
+        .await
+        .unwrap();
+    let b = o
+        .bridges
+        .iter()
+        .find(|b| b.site_id == site)
+        .unwrap_or_else(|| panic!("{site} is in the overview"));
+    let edge = store.vehicles_after_id(0, 1_000_000).await.unwrap();
+    let last = edge.iter().map(|v| v.record.time_ns).max();
+    assert_eq!(b.last_data_ns, last, "{site}: summary last data");
+    let per_day: BTreeMap<String, i64> = store
+        .counts_per_day(None, None)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|d| (d.day, d.count))
+        .collect();
+    let expected: Vec<(String, i64)> = match last {
+        None => vec![],
+        Some(t) => {
+            let end = t.div_euclid(DAY_NS);
+            (end - i64::from(TRAFFIC_WINDOW_DAYS) + 1..=end)
+                .map(|d| {
+                    let day = bridgewatch::model::time::rfc3339(d * DAY_NS)[..10].to_string();
+                    let n = per_day.get(&day).copied().unwrap_or(0);
+                    (day, n)
+                })
+                .collect()
+        }
+    };
+    let got: Vec<(String, i64)> = b
+        .traffic_per_day
+        .iter()
+        .map(|d| (d.day.clone(), d.count))
+        .collect();
+    assert_eq!(got, expected, "{site}: summary traffic per day");
+    let mut open: Vec<(i64, String, Option<i64>, String)> = store
+        .alarms(AlarmFilter::Open, 10_000)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|a| {
+            (
+                a.started_ns,
+                a.rule,
+                a.bin.map(i64::from),
+                a.state.as_str().to_string(),
+            )
+        })
+        .collect();
+    open.sort();
+    let got: Vec<(i64, String, Option<i64>, String)> = b
+        .open_alarms
+        .iter()
+        .map(|a| (a.started_ns, a.rule.clone(), a.bin, a.state.clone()))
+        .collect();
+    assert_eq!(got, open, "{site}: summary open alarms");
+    assert_eq!(b.open_alarm_count, open.len() as i64, "{site}: open alarm count");
+    let newest = store.latest_snapshot().await.unwrap();
+    assert_eq!(
+        b.indicators,
+        newest.map_or(serde_json::Value::Null, |s| indicator_states(&s.data)),
+        "{site}: summary indicator states"
+    );
 }
 
 async fn central_marks(pool: &PgPool, site: &str) -> Option<ShipMarks> {
@@ -758,4 +833,302 @@ async fn several_daemons_ship_through_an_outage_and_restarts() {
     );
     let _ = fleet.kill();
     let _ = fleet.wait();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Two edges with one site id; the per-bridge routes and page.
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_edge_with_the_same_site_id_is_refused_and_shown() {
+    let Some(pg) = postgres::server_or_skip("fleet_postgres") else {
+        return;
+    };
+    let url = pg.url();
+    let dir = tempfile::tempdir().unwrap();
+    let site = "twin";
+    let a = Store::open_path(&dir.path().join("a.db")).await.unwrap();
+    let b = Store::open_path(&dir.path().join("b.db")).await.unwrap();
+    add_vehicles(&a, 0, 300).await;
+    // Edge B holds other vehicles (later times) and an open alarm.
+    let rows: Vec<_> = (0..200)
+        .map(|i| {
+            let mut v = vehicle(i);
+            v.time_ns += 40 * 86_400 * NS;
+            (v, None)
+        })
+        .collect();
+    b.insert_vehicles(&rows).await.unwrap();
+    b.apply_alarm_transition(
+        &notice("std_ratio", 1, AlarmStatus::Firing, T0, 2.0),
+        |_| vec![],
+    )
+    .await
+    .unwrap();
+    let (ia, ib) = (a.edge_instance().await.unwrap(), b.edge_instance().await.unwrap());
+    assert_ne!(ia, ib, "two databases, two instances");
+    assert_eq!(a.edge_instance().await.unwrap(), ia, "the instance id is kept");
+    assert_eq!(ia.len(), 32);
+
+    let live = Arc::new(Live::new(Duration::from_secs(30)));
+    let (ma, mb) = (Arc::new(Metrics::new()), Arc::new(Metrics::new()));
+    let (stop_a, rx) = tokio::sync::watch::channel(false);
+    let task_a = bridgewatch::fleet::ship::spawn(
+        a.clone(),
+        ship_config(&url, site),
+        live.clone(),
+        ma.clone(),
+        rx,
+    );
+    wait_shipped(&url, &a, site, Duration::from_secs(60)).await;
+    let (stop_b, rx) = tokio::sync::watch::channel(false);
+    let task_b = bridgewatch::fleet::ship::spawn(
+        b.clone(),
+        ship_config(&url, site),
+        live.clone(),
+        mb.clone(),
+        rx,
+    );
+    // B is refused: its failures count up, and the central database names it.
+    let central = Central::connect(&url, 2).await.unwrap();
+    let t0 = Instant::now();
+    loop {
+        let text = mb.render(&IngestStatus::default(), None, None, &[]);
+        let failures: f64 = text
+            .lines()
+            .find_map(|l| l.strip_prefix("bridgewatch_ship_failures_total "))
+            .unwrap()
+            .parse()
+            .unwrap();
+        let (conflict,): (Option<String>,) =
+            sqlx::query_as("SELECT conflict_instance FROM sites WHERE site_id = $1")
+                .bind(site)
+                .fetch_one(central.pool())
+                .await
+                .unwrap();
+        if failures >= 2.0 && conflict.as_deref() == Some(ib.as_str()) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "B was not refused");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Nothing of B's arrived; A keeps shipping.
+    add_vehicles(&a, 300, 350).await;
+    wait_shipped(&url, &a, site, Duration::from_secs(60)).await;
+    assert_site_equal(&a, &central, site).await;
+    let (owner,): (Option<String>,) =
+        sqlx::query_as("SELECT edge_instance FROM sites WHERE site_id = $1")
+            .bind(site)
+            .fetch_one(central.pool())
+            .await
+            .unwrap();
+    assert_eq!(owner.as_deref(), Some(ia.as_str()));
+    // Shipping as B directly gives the specific error.
+    let status = bridgewatch::fleet::EdgeStatus::default();
+    let err = central
+        .ship(&bridgewatch::fleet::Shipment {
+            site_id: site,
+            edge_instance: &ib,
+            site_name: "b",
+            vehicles: &b.vehicles_after_id(0, 10).await.unwrap(),
+            snapshots: &[],
+            alarms: &[],
+            alarm_events: &[],
+            calibrations: &[],
+            active_calibration: None,
+            marks: ShipMarks::default(),
+            status: &status,
+            wall_ns: bridgewatch::model::time::now_ns(),
+        })
+        .await
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, bridgewatch::fleet::FleetError::SiteConflict { .. })
+            && msg.contains("\"twin\"")
+            && msg.contains(&ia)
+            && msg.contains(&ib),
+        "{msg}"
+    );
+
+    // The fleet shows it: overview, metrics, the per-bridge routes and page.
+    let o = read_overview(&central, 7, Duration::from_secs(300))
+        .await
+        .unwrap();
+    assert_eq!(o.bridges.len(), 1);
+    assert_eq!(o.bridges[0].ingest_state, "conflict");
+    assert!(
+        bridgewatch::fleet::api::render_metrics(&o)
+            .contains("bridgewatch_fleet_site_conflict{site_id=\"twin\"} 1")
+    );
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let (stop_http, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(bridgewatch::fleet::api::serve(
+        listener,
+        bridgewatch::fleet::api::FleetState {
+            central: central.clone(),
+            stale_after: Duration::from_secs(300),
+        },
+        async move {
+            let _ = stopped.await;
+        },
+    ));
+    let page = reqwest::get(format!("{base}/sites/twin")).await.unwrap();
+    assert_eq!(page.status(), 200);
+    assert!(
+        page.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
+    let html = page.text().await.unwrap();
+    assert!(html.contains("/api/v1/sites/") && html.contains("/vehicles?limit="));
+    let overview_html = reqwest::get(format!("{base}/"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(overview_html.contains("href=\"/sites/"), "the overview links each bridge");
+    assert_eq!(
+        reqwest::get(format!("{base}/sites/nowhere"))
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
+    let one: serde_json::Value = reqwest::get(format!("{base}/api/v1/sites/twin?days=31"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(one["site_id"], "twin");
+    assert_eq!(one["ingest_state"], "conflict");
+    assert_eq!(one["traffic_per_day"].as_array().unwrap().len(), 31);
+    let counts: serde_json::Value =
+        reqwest::get(format!("{base}/api/v1/sites/twin/vehicles/counts"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+    let edge_days = a.counts_per_day(None, None).await.unwrap();
+    assert_eq!(counts["total"], 350);
+    assert_eq!(
+        counts["days"].as_array().unwrap().len(),
+        edge_days.len(),
+        "{counts}"
+    );
+    for (c, e) in counts["days"].as_array().unwrap().iter().zip(&edge_days) {
+        assert_eq!((c["day"].as_str().unwrap(), c["count"].as_i64().unwrap()), (e.day.as_str(), e.count));
+    }
+    let bad = reqwest::get(format!("{base}/api/v1/fleet?days=32"))
+        .await
+        .unwrap();
+    assert_eq!(bad.status(), 400);
+    assert!(bad.text().await.unwrap().contains("vehicles/counts"));
+
+    // The documented release: A is retired, its site id released, B claims it and ships.
+    stop_a.send(true).unwrap();
+    task_a.await.unwrap();
+    sqlx::query("UPDATE sites SET edge_instance = NULL WHERE site_id = $1")
+        .bind(site)
+        .execute(central.pool())
+        .await
+        .unwrap();
+    wait_shipped(&url, &b, site, Duration::from_secs(60)).await;
+    stop_b.send(true).unwrap();
+    task_b.await.unwrap();
+    let all = central_vehicles(&central, site).await;
+    assert_eq!(all.len(), 350 + 200, "A's rows stay, B's arrived");
+    let o = read_overview(&central, 7, Duration::from_secs(300))
+        .await
+        .unwrap();
+    assert_eq!(o.bridges[0].open_alarm_count, 1, "B's open alarm");
+    let _ = stop_http.send(());
+    server.await.unwrap().unwrap();
+    central.close().await;
+}
+
+/// A database made by the version-1 schema gets an exact summary when migration 0002 runs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn migration_2_backfills_the_summary_of_existing_bridges() {
+    let Some(pg) = postgres::server_or_skip("fleet_postgres") else {
+        return;
+    };
+    let pool = PgPool::connect(&pg.url()).await.unwrap();
+    sqlx::migrate!("./migrations/postgres")
+        .run_to(1, &pool)
+        .await
+        .unwrap();
+    // What a version-1 shipper left: two bridges, vehicles on 40 days, alarms open and closed.
+    sqlx::raw_sql(
+        "SELECT fleet_ensure_partitions('vehicles', array[1388534400000000000, 1391212800000000000, 1393632000000000000]::bigint[]);
+         INSERT INTO sites (site_id, name, first_seen_wall_ns, last_data_ns, ingest)
+         VALUES ('old-1', 'one', 0, NULL, '{\"ready\": true}'), ('old-2', 'two', 0, NULL, NULL);
+         INSERT INTO vehicles (site_id, time_ns, lane, edge_id, speed_mps, spacings_m, class,
+           axle_count, strain_axle_loads_n, strain_gvw_n, strain_reduced_chi2,
+           strain_condition_number, strain_regularisation, flags)
+         SELECT 'old-1', 1388534400000000000 + k * 3000000000000, 0, k, 20, '{3}', '11', 2,
+                '{1,2}', 3, 1, 1, 0, 0
+         FROM generate_series(0, 1151) AS k;
+         INSERT INTO vehicle_days SELECT site_id, fleet_day(time_ns), count(*) FROM vehicles GROUP BY 1, 2;
+         UPDATE sites SET last_data_ns = (SELECT max(time_ns) FROM vehicles) WHERE site_id = 'old-1';
+         INSERT INTO alarms (site_id, edge_id, rule, bin, state, labels, annotations, started_ns, updated_ns, resolved_ns)
+         VALUES ('old-1', 1, 'a', 0, 'firing', '{}', '{}', 10, 10, NULL),
+                ('old-1', 2, 'b', NULL, 'acknowledged', '{}', '{}', 5, 5, NULL),
+                ('old-1', 3, 'c', 1, 'resolved', '{}', '{}', 1, 2, 2),
+                ('old-2', 4, 'd', 2, 'resolved', '{}', '{}', 1, 2, 2);",
+    )
+    .execute(&pool)
+    .await
+    .unwrap();
+    pool.close().await;
+    let central = Central::connect(&pg.url(), 2).await.unwrap();
+    let o = read_overview(&central, TRAFFIC_WINDOW_DAYS, Duration::from_secs(300))
+        .await
+        .unwrap();
+    let b1 = &o.bridges[0];
+    // 1,152 vehicles every 50 min from 2014-01-01: 28.8 a day, the last at 959 h 10 min, on
+    // day 39 (2014-02-09); the window is days 9..=39.
+    let last = 1_388_534_400 * NS + 1151 * 3000 * NS;
+    assert_eq!(b1.last_data_ns, Some(last));
+    let per_day = |day: i64| {
+        // Vehicles k with floor(k·3000 s / 86400 s) = day.
+        (0..1152i64).filter(|k| k * 3000 / 86_400 == day).count() as i64
+    };
+    let end = 1151 * 3000 / 86_400;
+    assert_eq!(end, 39);
+    let expected: Vec<(String, i64)> = (end - 30..=end)
+        .map(|d| {
+            (
+                bridgewatch::model::time::rfc3339(1_388_534_400 * NS + d * 86_400 * NS)[..10]
+                    .to_string(),
+                per_day(d),
+            )
+        })
+        .collect();
+    let got: Vec<(String, i64)> = b1
+        .traffic_per_day
+        .iter()
+        .map(|d| (d.day.clone(), d.count))
+        .collect();
+    assert_eq!(got, expected);
+    assert_eq!(got[0].0, "2014-01-10");
+    assert_eq!(got[30].0, "2014-02-09");
+    assert!(got.iter().all(|d| d.1 == 28 || d.1 == 29), "{got:?}");
+    assert_eq!(
+        b1.open_alarms
+            .iter()
+            .map(|a| (a.rule.as_str(), a.bin, a.started_ns))
+            .collect::<Vec<_>>(),
+        [("b", None, 5), ("a", Some(0), 10)]
+    );
+    assert_eq!(b1.open_alarm_count, 2);
+    assert_eq!(b1.ingest, serde_json::json!({"ready": true}));
+    let b2 = &o.bridges[1];
+    assert_eq!(b2.site_id, "old-2");
+    assert!(b2.traffic_per_day.is_empty() && b2.open_alarms.is_empty() && b2.last_data.is_none());
+    central.close().await;
 }

@@ -50,6 +50,9 @@ pub fn router(state: FleetState) -> Router {
             get(|| async { Json(serde_json::json!({"status": "ok"})) }),
         )
         .route("/api/v1/fleet", get(overview))
+        .route("/sites/{site}", get(site_page))
+        .route("/api/v1/sites/{site}", get(bridge))
+        .route("/api/v1/sites/{site}/vehicles/counts", get(counts))
         .route("/api/v1/sites/{site}/vehicles", get(vehicles))
         .route("/api/v1/sites/{site}/alarms", get(alarms))
         .route("/api/v1/sites/{site}/indicators", get(indicators))
@@ -58,7 +61,13 @@ pub fn router(state: FleetState) -> Router {
         .with_state(Arc::new(state))
 }
 
-/// One bridge in the overview.
+/// Days of traffic the summary keeps per bridge (`fleet_traffic_window()`, migration 0002):
+/// the overview's `days` is at most this; `/api/v1/sites/{id}/vehicles/counts` reads longer
+/// spans from `vehicle_days`.
+pub const TRAFFIC_WINDOW_DAYS: u32 = 31;
+
+/// One bridge in the overview (what `GET /api/v1/fleet` lists and `GET /api/v1/sites/{id}`
+/// answers).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BridgeOverview {
     pub site_id: String,
@@ -69,17 +78,20 @@ pub struct BridgeOverview {
     /// Wall clock of the last shipment the bridge committed.
     pub last_ship_wall_ns: Option<i64>,
     pub seconds_since_ship: Option<f64>,
-    /// `ok`, `stale` (no shipment for `stale_after`) or `not_ready` (the edge says its source
-    /// is not delivering).
+    /// `ok`; `conflict` (within `stale_after`, another edge tried to ship under this site id
+    /// and was refused); `stale` (no shipment for `stale_after`); `not_ready` (the edge says
+    /// its source is not delivering).
     pub ingest_state: String,
     /// The edge's ingest status at its last shipment.
     pub ingest: serde_json::Value,
     /// Rows the edge still held unshipped at its last shipment.
     pub backlog_rows: i64,
+    pub open_alarm_count: i64,
     pub open_alarms: Vec<OpenAlarm>,
     /// Per-statistic, per-bin indicator states of the newest snapshot.
     pub indicators: serde_json::Value,
-    /// Vehicles per UTC day, the `days` days up to the bridge's last data.
+    /// Vehicles per UTC day, the `days` days up to the bridge's last data (zero-count days
+    /// included), oldest first.
     pub traffic_per_day: Vec<DayTraffic>,
 }
 
@@ -109,80 +121,256 @@ pub struct OverviewParams {
     pub days: Option<u32>,
 }
 
-/// The overview query: one row per bridge from `sites`, its open alarms and its daily traffic
-/// (the `vehicle_days` rollup), never a scan of the vehicle partitions.
-pub const OVERVIEW_SQL: &str = "SELECT s.site_id, s.name, s.last_data_ns, s.last_ship_wall_ns, \
-     s.ingest, s.backlog_rows, s.indicator_states, \
-     (SELECT coalesce(jsonb_agg(jsonb_build_object('rule', a.rule, 'bin', a.bin, \
-        'state', a.state, 'started_ns', a.started_ns) ORDER BY a.started_ns), '[]'::jsonb) \
-      FROM alarms a WHERE a.site_id = s.site_id AND a.resolved_ns IS NULL) AS open_alarms, \
-     (SELECT coalesce(jsonb_agg(jsonb_build_object('day', d.day::text, 'count', d.vehicles) \
-        ORDER BY d.day), '[]'::jsonb) \
-      FROM vehicle_days d WHERE d.site_id = s.site_id \
-        AND d.day > fleet_day(coalesce(s.last_data_ns, 0)) - $1::integer \
-        AND d.day <= fleet_day(coalesce(s.last_data_ns, 0))) AS traffic \
-     FROM sites s ORDER BY s.site_id";
+/// The overview query: one row per bridge, all from `sites` — the summary the shipments keep
+/// (`fleet_refresh_summary`), its JSON parts already as text. `$1`: days of traffic (≤ the
+/// window), `$2`: one site id or NULL for all.
+pub const OVERVIEW_SQL: &str = "SELECT site_id, name, last_data_ns, last_ship_wall_ns, \
+     ingest_json, ingest -> 'ready' = 'false'::jsonb AS not_ready, backlog_rows, \
+     open_alarm_count, open_alarms_json, indicators_json, \
+     traffic_end_day - date '1970-01-01' AS end_day, \
+     traffic_counts[greatest(1, cardinality(traffic_counts) - $1 + 1):] AS traffic, \
+     conflict_wall_ns \
+     FROM sites WHERE ($2::text IS NULL OR site_id = $2) ORDER BY site_id";
 
-/// Reads the overview (also used by the benchmark harness).
-pub async fn read_overview(
-    central: &Central,
-    days: u32,
-    stale_after: Duration,
-) -> Result<Overview, sqlx::Error> {
-    let now = crate::model::time::now_ns();
-    let rows = sqlx::query(OVERVIEW_SQL)
-        .bind(days as i32)
-        .fetch_all(central.pool())
-        .await?;
-    let mut bridges = Vec::with_capacity(rows.len());
-    for r in rows {
-        let last_data_ns: Option<i64> = r.try_get("last_data_ns")?;
-        let last_ship: Option<i64> = r.try_get("last_ship_wall_ns")?;
-        let ingest: Option<serde_json::Value> = r.try_get("ingest")?;
-        let ingest = ingest.unwrap_or(serde_json::Value::Null);
-        let since = last_ship.map(|t| (now - t) as f64 / 1e9);
-        let ingest_state = if since.is_none_or(|s| s > stale_after.as_secs_f64()) {
+/// One `sites` row as the overview reads it.
+#[derive(Debug, sqlx::FromRow)]
+struct SummaryRow {
+    site_id: String,
+    name: String,
+    last_data_ns: Option<i64>,
+    last_ship_wall_ns: Option<i64>,
+    ingest_json: Option<String>,
+    not_ready: Option<bool>,
+    backlog_rows: i64,
+    open_alarm_count: i32,
+    open_alarms_json: String,
+    indicators_json: Option<String>,
+    end_day: Option<i32>,
+    traffic: Vec<i64>,
+    conflict_wall_ns: Option<i64>,
+}
+
+impl SummaryRow {
+    fn ingest_state(&self, now: i64, stale_after: Duration) -> (&'static str, Option<f64>) {
+        let horizon = stale_after.as_secs_f64();
+        let since = self.last_ship_wall_ns.map(|t| (now - t) as f64 / 1e9);
+        let state = if self
+            .conflict_wall_ns
+            .is_some_and(|c| (now - c) as f64 / 1e9 <= horizon)
+        {
+            "conflict"
+        } else if since.is_none_or(|s| s > horizon) {
             "stale"
-        } else if ingest["ready"].as_bool() == Some(false) {
+        } else if self.not_ready == Some(true) {
             "not_ready"
         } else {
             "ok"
         };
-        let alarms: serde_json::Value = r.try_get("open_alarms")?;
-        let traffic: serde_json::Value = r.try_get("traffic")?;
-        let indicators: Option<serde_json::Value> = r.try_get("indicator_states")?;
-        bridges.push(BridgeOverview {
-            site_id: r.try_get("site_id")?,
-            name: r.try_get("name")?,
-            last_data: last_data_ns.map(crate::model::time::rfc3339),
-            last_data_ns,
-            last_ship_wall_ns: last_ship,
-            seconds_since_ship: since,
-            ingest_state: ingest_state.into(),
-            ingest,
-            backlog_rows: r.try_get("backlog_rows")?,
-            open_alarms: serde_json::from_value(alarms).unwrap_or_default(),
-            indicators: indicators.unwrap_or(serde_json::Value::Null),
-            traffic_per_day: serde_json::from_value(traffic).unwrap_or_default(),
-        });
+        (state, since)
     }
-    Ok(Overview {
-        generated_wall_ns: now,
-        bridges,
-    })
+
+    /// Appends this bridge as a JSON object (the `BridgeOverview` shape): the summary's JSON
+    /// parts are copied as they are, so the cost is a copy, not a parse and a re-encode.
+    fn write_json(&self, out: &mut Vec<u8>, now: i64, stale_after: Duration) {
+        use std::io::Write as _;
+        fn opt_i64(out: &mut Vec<u8>, v: Option<i64>) {
+            match v {
+                Some(v) => {
+                    let _ = write!(out, "{v}");
+                }
+                None => out.extend_from_slice(b"null"),
+            }
+        }
+        let (state, since) = self.ingest_state(now, stale_after);
+        out.extend_from_slice(b"{\"site_id\":");
+        let _ = serde_json::to_writer(&mut *out, &self.site_id);
+        out.extend_from_slice(b",\"name\":");
+        let _ = serde_json::to_writer(&mut *out, &self.name);
+        out.extend_from_slice(b",\"last_data_ns\":");
+        opt_i64(out, self.last_data_ns);
+        out.extend_from_slice(b",\"last_data\":");
+        match self.last_data_ns {
+            Some(t) => {
+                let _ = write!(out, "\"{}\"", crate::model::time::rfc3339(t));
+            }
+            None => out.extend_from_slice(b"null"),
+        }
+        out.extend_from_slice(b",\"last_ship_wall_ns\":");
+        opt_i64(out, self.last_ship_wall_ns);
+        out.extend_from_slice(b",\"seconds_since_ship\":");
+        let _ = serde_json::to_writer(&mut *out, &since);
+        let _ = write!(out, ",\"ingest_state\":\"{state}\",\"ingest\":");
+        out.extend_from_slice(self.ingest_json.as_deref().unwrap_or("null").as_bytes());
+        let _ = write!(
+            out,
+            ",\"backlog_rows\":{},\"open_alarm_count\":{},\"open_alarms\":",
+            self.backlog_rows, self.open_alarm_count
+        );
+        out.extend_from_slice(self.open_alarms_json.as_bytes());
+        out.extend_from_slice(b",\"indicators\":");
+        out.extend_from_slice(self.indicators_json.as_deref().unwrap_or("null").as_bytes());
+        out.extend_from_slice(b",\"traffic_per_day\":[");
+        if let Some(end) = self.end_day {
+            let n = self.traffic.len() as i64;
+            for (k, count) in self.traffic.iter().enumerate() {
+                let (y, m, d) = crate::model::time::civil_from_days(i64::from(end) - n + 1 + k as i64);
+                if k > 0 {
+                    out.push(b',');
+                }
+                let _ = write!(out, "{{\"day\":\"{y:04}-{m:02}-{d:02}\",\"count\":{count}}}");
+            }
+        }
+        out.extend_from_slice(b"]}");
+    }
+}
+
+async fn read_summaries(
+    central: &Central,
+    days: u32,
+    site: Option<&str>,
+) -> Result<Vec<SummaryRow>, sqlx::Error> {
+    sqlx::query_as::<_, SummaryRow>(OVERVIEW_SQL)
+        .bind(days.min(TRAFFIC_WINDOW_DAYS) as i32)
+        .bind(site)
+        .fetch_all(central.pool())
+        .await
+}
+
+/// The overview as `GET /api/v1/fleet` sends it (JSON bytes of an `Overview`).
+pub async fn overview_json(
+    central: &Central,
+    days: u32,
+    stale_after: Duration,
+) -> Result<Vec<u8>, sqlx::Error> {
+    let rows = read_summaries(central, days, None).await?;
+    let now = crate::model::time::now_ns();
+    let mut out = Vec::with_capacity(64 + rows.len() * 2048);
+    let _ = std::io::Write::write_fmt(
+        &mut out,
+        format_args!("{{\"generated_wall_ns\":{now},\"bridges\":["),
+    );
+    for (i, r) in rows.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        r.write_json(&mut out, now, stale_after);
+    }
+    out.extend_from_slice(b"]}");
+    Ok(out)
+}
+
+/// The overview, decoded (the metrics, tests and Rust clients; the HTTP route sends the bytes).
+pub async fn read_overview(
+    central: &Central,
+    days: u32,
+    stale_after: Duration,
+) -> Result<Overview, super::FleetError> {
+    let bytes = overview_json(central, days, stale_after).await?;
+    Ok(serde_json::from_slice(&bytes)?)
+}
+
+/// One bridge's overview entry, `None` for an unknown site id.
+pub async fn read_bridge(
+    central: &Central,
+    site: &str,
+    days: u32,
+    stale_after: Duration,
+) -> Result<Option<Vec<u8>>, sqlx::Error> {
+    let rows = read_summaries(central, days, Some(site)).await?;
+    Ok(rows.first().map(|r| {
+        let mut out = Vec::with_capacity(2048);
+        r.write_json(&mut out, crate::model::time::now_ns(), stale_after);
+        out
+    }))
+}
+
+fn json_bytes(body: Vec<u8>) -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
 }
 
 /// `GET /api/v1/fleet?days=7`
 async fn overview(
     State(st): State<Arc<FleetState>>,
     ApiQuery(p): ApiQuery<OverviewParams>,
-) -> Result<Json<Overview>, ApiError> {
-    let days = check_limit(p.days, 7, 366)?;
-    Ok(Json(
-        read_overview(&st.central, days, st.stale_after)
+) -> Result<Response, ApiError> {
+    let days = check_days(p.days)?;
+    Ok(json_bytes(
+        overview_json(&st.central, days, st.stale_after)
             .await
             .map_err(internal)?,
     ))
+}
+
+fn check_days(days: Option<u32>) -> Result<u32, ApiError> {
+    match days {
+        None => Ok(7),
+        Some(n) if (1..=TRAFFIC_WINDOW_DAYS).contains(&n) => Ok(n),
+        Some(n) => Err(ApiError::bad_request(
+            "bad_parameter",
+            format!(
+                "days={n} is out of range 1..={TRAFFIC_WINDOW_DAYS} (the overview keeps \
+                 {TRAFFIC_WINDOW_DAYS} days per bridge; /api/v1/sites/{{id}}/vehicles/counts \
+                 has any span)"
+            ),
+        )),
+    }
+}
+
+/// `GET /api/v1/sites/{site}?days=7`: the bridge's overview entry.
+async fn bridge(
+    State(st): State<Arc<FleetState>>,
+    ApiPath(site): ApiPath<String>,
+    ApiQuery(p): ApiQuery<OverviewParams>,
+) -> Result<Response, ApiError> {
+    let days = check_days(p.days)?;
+    match read_bridge(&st.central, &site, days, st.stale_after)
+        .await
+        .map_err(internal)?
+    {
+        Some(b) => Ok(json_bytes(b)),
+        None => Err(ApiError::NotFound(format!(
+            "no bridge with site id {site:?}"
+        ))),
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CountsParams {
+    pub from: Option<String>,
+    pub to: Option<String>,
+}
+
+/// `GET /api/v1/sites/{site}/vehicles/counts?from&to`: vehicles per UTC day from the
+/// `vehicle_days` rollup, in the edge's `/vehicles/counts` shape. The rollup holds whole days,
+/// so `from`/`to` select the days they fall in (the edge counts to the nanosecond).
+async fn counts(
+    State(st): State<Arc<FleetState>>,
+    ApiPath(site): ApiPath<String>,
+    ApiQuery(p): ApiQuery<CountsParams>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    known_site(&st, &site).await?;
+    let (from, to) = time_range(p.from.as_deref(), p.to.as_deref())?;
+    const DAY_NS: i64 = 86_400_000_000_000;
+    let first = from.map(|f| f.div_euclid(DAY_NS));
+    let last = to.map(|t| (t - 1).div_euclid(DAY_NS));
+    let rows: Vec<(String, i64)> = sqlx::query_as(
+        "SELECT day::text, vehicles FROM vehicle_days WHERE site_id = $1 \
+         AND ($2::integer IS NULL OR day >= date '1970-01-01' + $2::integer) \
+         AND ($3::integer IS NULL OR day <= date '1970-01-01' + $3::integer) ORDER BY day",
+    )
+    .bind(&site)
+    .bind(first.map(|d| d.clamp(-1_000_000, 1_000_000) as i32))
+    .bind(last.map(|d| d.clamp(-1_000_000, 1_000_000) as i32))
+    .fetch_all(st.central.pool())
+    .await
+    .map_err(internal)?;
+    let total: i64 = rows.iter().map(|r| r.1).sum();
+    let days: Vec<_> = rows
+        .into_iter()
+        .map(|(day, count)| serde_json::json!({"day": day, "count": count}))
+        .collect();
+    Ok(Json(serde_json::json!({"days": days, "total": total})))
 }
 
 async fn known_site(st: &FleetState, site: &str) -> Result<(), ApiError> {
@@ -522,7 +710,7 @@ pub fn render_metrics(o: &Overview) -> String {
         &'static str,
         fn(&BridgeOverview) -> Option<f64>,
     );
-    let families: [Family; 5] = [
+    let families: [Family; 6] = [
         (
             "bridgewatch_fleet_backlog_rows",
             "Rows the bridge still held unshipped at its last shipment",
@@ -541,7 +729,12 @@ pub fn render_metrics(o: &Overview) -> String {
         (
             "bridgewatch_fleet_open_alarms",
             "Alarms of the bridge not yet resolved",
-            |b| Some(b.open_alarms.len() as f64),
+            |b| Some(b.open_alarm_count as f64),
+        ),
+        (
+            "bridgewatch_fleet_site_conflict",
+            "1 while a second edge is refused shipping under the bridge's site id",
+            |b| Some(f64::from(u8::from(b.ingest_state == "conflict"))),
         ),
         (
             "bridgewatch_fleet_last_data_timestamp_seconds",
@@ -564,6 +757,16 @@ pub fn render_metrics(o: &Overview) -> String {
 /// `GET /`: the fleet overview page (reads `/api/v1/fleet`).
 async fn page() -> Html<&'static str> {
     Html(include_str!("fleet.html"))
+}
+
+/// `GET /sites/{site}`: one bridge's page (reads `/api/v1/sites/{site}` and its sub-routes);
+/// 404 for a site id the central database does not know.
+async fn site_page(
+    State(st): State<Arc<FleetState>>,
+    ApiPath(site): ApiPath<String>,
+) -> Result<Html<&'static str>, ApiError> {
+    known_site(&st, &site).await?;
+    Ok(Html(include_str!("site.html")))
 }
 
 /// Serves the fleet API on `listener` until `shutdown`, with the edge API's connection limits.

@@ -4,7 +4,15 @@
 //! Writes are idempotent by (site id, natural key): vehicles by (site, time, lane), snapshots by
 //! (site, time), alarms by (site, rule, bin, start), alarm transitions by (alarm, state, time),
 //! calibrations by (site, version). A shipment and the site's new marks commit together, so the
-//! central marks never claim rows the database does not hold.
+//! central marks never claim rows the database does not hold. The same transaction recomputes
+//! the bridge's overview summary (`fleet_refresh_summary`, migration 0002), so the overview is
+//! exactly what the base tables say after every commit. A site id belongs to the edge instance
+//! that shipped it first; a shipment from another instance is refused (`FleetError::SiteConflict`)
+//! and recorded, so two edges configured with one site id never interleave.
+//!
+//! Vehicles take one of two statements: when none of the batch's keys is in the table yet (the
+//! normal case, a backlog of new rows) a plain `INSERT … SELECT FROM UNNEST`, about twice as
+//! cheap for the server as the `ON CONFLICT DO NOTHING` form, which re-shipped batches take.
 
 use serde::Serialize;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
@@ -39,6 +47,8 @@ pub struct EdgeStatus {
 #[derive(Debug, Clone, Copy)]
 pub struct Shipment<'a> {
     pub site_id: &'a str,
+    /// The edge's instance id (`Store::edge_instance`): a site id is shipped by one instance.
+    pub edge_instance: &'a str,
     pub site_name: &'a str,
     pub vehicles: &'a [VehicleRow],
     pub snapshots: &'a [IndicatorSnapshotRow],
@@ -153,15 +163,42 @@ impl Central {
         // The site row, locked: shipments of one site are serialised.
         sqlx::query(
             "INSERT INTO sites (site_id, name, first_seen_wall_ns) VALUES ($1, $2, $3) \
-             ON CONFLICT (site_id) DO UPDATE SET name = EXCLUDED.name",
+             ON CONFLICT (site_id) DO NOTHING",
         )
         .bind(s.site_id)
         .bind(s.site_name)
         .bind(s.wall_ns)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("SELECT 1 FROM sites WHERE site_id = $1 FOR UPDATE")
+        let (owner,): (Option<String>,) =
+            sqlx::query_as("SELECT edge_instance FROM sites WHERE site_id = $1 FOR UPDATE")
+                .bind(s.site_id)
+                .fetch_one(&mut *tx)
+                .await?;
+        match owner {
+            Some(o) if o != s.edge_instance => {
+                tx.rollback().await?;
+                sqlx::query(
+                    "UPDATE sites SET conflict_instance = $2, conflict_wall_ns = $3 \
+                     WHERE site_id = $1",
+                )
+                .bind(s.site_id)
+                .bind(s.edge_instance)
+                .bind(s.wall_ns)
+                .execute(&self.pool)
+                .await?;
+                return Err(FleetError::SiteConflict {
+                    site_id: s.site_id.to_string(),
+                    owner: o,
+                    instance: s.edge_instance.to_string(),
+                });
+            }
+            _ => {}
+        }
+        sqlx::query("UPDATE sites SET name = $2, edge_instance = $3 WHERE site_id = $1")
             .bind(s.site_id)
+            .bind(s.site_name)
+            .bind(s.edge_instance)
             .execute(&mut *tx)
             .await?;
         let mut counts = ShipCounts::default();
@@ -207,6 +244,10 @@ impl Central {
         .bind(s.active_calibration)
         .execute(&mut *tx)
         .await?;
+        sqlx::query("SELECT fleet_refresh_summary($1)")
+            .bind(s.site_id)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok(counts)
     }
@@ -366,8 +407,86 @@ async fn ship_vehicles(
         flags.push(i64::from(r.flags.0));
         truth.push(r.truth_id.map(|x| x as i64));
     }
-    let (inserted,): (Option<i64>,) = sqlx::query_as(
-        "WITH ins AS (\
+    let fresh = none_stored(tx, s.site_id, &t, &lane).await?;
+    let sql = if fresh {
+        VEHICLES_INSERT
+    } else {
+        VEHICLES_UPSERT
+    };
+    let (inserted,): (Option<i64>,) = sqlx::query_as(sql)
+        .bind(s.site_id)
+        .bind(&t)
+        .bind(&lane)
+        .bind(&edge)
+        .bind(&speed)
+        .bind(&spacings)
+        .bind(&class)
+        .bind(&axles)
+        .bind(&temp)
+        .bind(&sl)
+        .bind(&sg)
+        .bind(&sc)
+        .bind(&scn)
+        .bind(&sr)
+        .bind(&al)
+        .bind(&ag)
+        .bind(&ac)
+        .bind(&acn)
+        .bind(&ar)
+        .bind(&fv)
+        .bind(&flags)
+        .bind(&truth)
+        .fetch_one(&mut **tx)
+        .await?;
+    Ok(inserted.unwrap_or(0) as u64)
+}
+
+/// True when none of the batch's (time, lane) keys is stored for the site yet, and the batch
+/// holds no key twice: then the plain insert cannot conflict. Runs under the site's row lock,
+/// so no other shipment of the site can insert in between. First one index range probe (is
+/// anything stored in the batch's time span?); only if so, a probe per key.
+async fn none_stored(
+    tx: &mut Transaction<'static, Postgres>,
+    site: &str,
+    t: &[i64],
+    lane: &[i16],
+) -> Result<bool, FleetError> {
+    let mut keys: Vec<(i64, i16)> = t.iter().copied().zip(lane.iter().copied()).collect();
+    keys.sort_unstable();
+    if keys.windows(2).any(|w| w[0] == w[1]) {
+        return Ok(false);
+    }
+    let (lo, hi) = (keys[0].0, keys[keys.len() - 1].0);
+    let (any,): (bool,) = sqlx::query_as(
+        "SELECT EXISTS (SELECT 1 FROM vehicles WHERE site_id = $1 AND time_ns >= $2 \
+         AND time_ns <= $3)",
+    )
+    .bind(site)
+    .bind(lo)
+    .bind(hi)
+    .fetch_one(&mut **tx)
+    .await?;
+    if !any {
+        return Ok(true);
+    }
+    let (hits,): (bool,) = sqlx::query_as(
+        "SELECT EXISTS (SELECT 1 FROM UNNEST($2::int8[], $3::int2[]) AS u(t, lane) \
+         JOIN vehicles v ON v.site_id = $1 AND v.time_ns = u.t AND v.lane = u.lane)",
+    )
+    .bind(site)
+    .bind(t)
+    .bind(lane)
+    .fetch_one(&mut **tx)
+    .await?;
+    Ok(!hits)
+}
+
+/// The vehicles' insert and, in the same statement, the per-day counts of the rows inserted.
+/// `{conflict}` is empty or `ON CONFLICT DO NOTHING`.
+macro_rules! vehicles_sql {
+    ($conflict:literal) => {
+        concat!(
+            "WITH ins AS (\
            INSERT INTO vehicles (site_id, time_ns, lane, edge_id, speed_mps, spacings_m, class, \
              axle_count, temperature_c, strain_axle_loads_n, strain_gvw_n, strain_reduced_chi2, \
              strain_condition_number, strain_regularisation, acc_axle_loads_n, acc_gvw_n, \
@@ -381,41 +500,21 @@ async fn ship_vehicles(
              $13::float8[], $14::float8[], $15::text[], $16::float8[], $17::float8[], \
              $18::float8[], $19::float8[], $20::float8[], $21::int8[], $22::int8[]) \
              AS u(t, lane, edge, speed, spacings, class, axles, temp, sl, sg, sc, scn, sr, al, \
-                  ag, ac, acn, ar, fv, flags, truth) \
-           ON CONFLICT DO NOTHING RETURNING time_ns), \
+                  ag, ac, acn, ar, fv, flags, truth) ",
+            $conflict,
+            " RETURNING time_ns), \
          days AS (\
            INSERT INTO vehicle_days (site_id, day, vehicles) \
            SELECT $1, fleet_day(time_ns), count(*) FROM ins GROUP BY 2 \
            ON CONFLICT (site_id, day) DO UPDATE \
              SET vehicles = vehicle_days.vehicles + EXCLUDED.vehicles) \
-         SELECT count(*) FROM ins",
-    )
-    .bind(s.site_id)
-    .bind(&t)
-    .bind(&lane)
-    .bind(&edge)
-    .bind(&speed)
-    .bind(&spacings)
-    .bind(&class)
-    .bind(&axles)
-    .bind(&temp)
-    .bind(&sl)
-    .bind(&sg)
-    .bind(&sc)
-    .bind(&scn)
-    .bind(&sr)
-    .bind(&al)
-    .bind(&ag)
-    .bind(&ac)
-    .bind(&acn)
-    .bind(&ar)
-    .bind(&fv)
-    .bind(&flags)
-    .bind(&truth)
-    .fetch_one(&mut **tx)
-    .await?;
-    Ok(inserted.unwrap_or(0) as u64)
+         SELECT count(*) FROM ins"
+        )
+    };
 }
+const VEHICLES_INSERT: &str = vehicles_sql!("");
+const VEHICLES_UPSERT: &str = vehicles_sql!("ON CONFLICT DO NOTHING");
+
 
 /// The overview's digest of an indicator snapshot (`monitor::IndicatorSnapshot` as JSON): its
 /// phase and, per statistic and temperature bin, the bounds, whether the baseline is frozen and

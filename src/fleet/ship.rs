@@ -12,6 +12,11 @@
 //! exponential backoff (1 s doubling to `max_backoff`), and when it reconnects drains the
 //! backlog in full batches back to back, logging the drain rate.
 //!
+//! A site id belongs to one edge: every shipment carries the edge's instance id (made once,
+//! kept in its SQLite), and the central database refuses a site's shipments from any other
+//! instance (`FleetError::SiteConflict`, logged as an error and counted as a failure; the
+//! fleet shows the bridge as `conflict`).
+//!
 //! What is not shipped: event signals (the raw per-event waveforms, 16–25 kB per vehicle),
 //! rejected events, simulator truth, the webhook outbox and the monitor's checkpoint state.
 
@@ -90,6 +95,7 @@ pub fn spawn(
             live,
             metrics,
             central: None,
+            instance: String::new(),
             marks: ShipMarks::default(),
             drain: None,
         };
@@ -103,6 +109,8 @@ struct Shipper {
     live: Arc<Live>,
     metrics: Arc<Metrics>,
     central: Option<Central>,
+    /// The edge's instance id (`Store::edge_instance`), read when connecting.
+    instance: String,
     marks: ShipMarks,
     /// While draining a backlog: when it started and how many rows so far.
     drain: Option<(Instant, u64)>,
@@ -137,8 +145,16 @@ impl Shipper {
                 }
                 Err(e) => {
                     self.metrics.ship_failed();
-                    tracing::warn!(error = %e, retry_in_s = backoff.as_secs_f64(),
-                        "shipping to the central database failed; the rows stay in the local database");
+                    if matches!(e, FleetError::SiteConflict { .. }) {
+                        // Not an outage: retrying soon cannot help until someone fixes the
+                        // configuration; keep trying slowly so the conflict stays visible.
+                        backoff = self.cfg.max_backoff;
+                        tracing::error!(error = %e, retry_in_s = backoff.as_secs_f64(),
+                            "the central database refused this edge's site id; nothing is shipped, the rows stay in the local database");
+                    } else {
+                        tracing::warn!(error = %e, retry_in_s = backoff.as_secs_f64(),
+                            "shipping to the central database failed; the rows stay in the local database");
+                    }
                     if let Some(c) = self.central.take() {
                         c.close().await;
                     }
@@ -176,6 +192,7 @@ impl Shipper {
     async fn cycle(&mut self) -> Result<Cycle, FleetError> {
         if self.central.is_none() {
             let central = Central::connect(&self.cfg.url, 2).await?;
+            self.instance = self.store.edge_instance().await?;
             let local = self.store.ship_marks().await?;
             let remote = central.site_marks(&self.cfg.site_id).await?;
             // A site the central database has never seen gets everything; otherwise resume from
@@ -220,6 +237,7 @@ impl Shipper {
         let counts = central
             .ship(&Shipment {
                 site_id: &self.cfg.site_id,
+                edge_instance: &self.instance,
                 site_name: &self.cfg.site_name,
                 vehicles: &vehicles,
                 snapshots: &snapshots,

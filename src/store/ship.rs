@@ -108,6 +108,31 @@ impl Store {
         Ok(())
     }
 
+    /// The edge's fleet instance id (migration 0004): made at the first call (128 random bits,
+    /// hex), the same ever after. Sent with every shipment so that the central database can
+    /// tell two edges shipping under one site id apart.
+    pub async fn edge_instance(&self) -> Result<String, StoreError> {
+        if let Some((id,)) = sqlx::query_as::<_, (String,)>("SELECT instance FROM edge_instance")
+            .fetch_optional(&self.pool)
+            .await?
+        {
+            return Ok(id);
+        }
+        let mut tx = self.write_tx().await?;
+        sqlx::query(
+            "INSERT OR IGNORE INTO edge_instance (id, instance, created_ns) VALUES (1, ?, ?)",
+        )
+        .bind(format!("{:032x}", rand::random::<u128>()))
+        .bind(now_ns())
+        .execute(&mut *tx)
+        .await?;
+        let (id,): (String,) = sqlx::query_as("SELECT instance FROM edge_instance")
+            .fetch_one(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(id)
+    }
+
     /// Rows above the marks, per stream.
     pub async fn ship_backlog(&self, m: &ShipMarks) -> Result<ShipBacklog, StoreError> {
         let mut out = [0i64; 4];
