@@ -2,15 +2,19 @@
 //! needs Debian's `postgresql` server binaries):
 //!
 //! 1. `central_ingest`: a fleet catching up after an outage — `Central::ship` of full batches of
-//!    backlog vehicle records (5,000 per shipment, the default `ship_batch`), every iteration
-//!    new rows (fresh site id), so the figure is real inserts, not skipped duplicates. Target
-//!    ≥ 10,000 records/s.
-//! 2. `overview` (printed, not criterion): the fleet overview query (`fleet::api::OVERVIEW_SQL`,
-//!    what `GET /api/v1/fleet` runs) over 1,000 bridges × a year, filled in SQL with
-//!    generate_series: 1,000 sites with indicator states (3 statistics × 4 bins), 365 days of
-//!    per-day traffic each (1,200 vehicles/day), 5,000 alarms of which 1,000 open, and a
-//!    year of hourly indicator snapshots for 20 of the bridges. 200 timed runs after 20 warm-up
-//!    runs; p50, p99 and max are printed. Target p99 < 200 ms.
+//!    backlog vehicle records (5,000 per shipment, the default `ship_batch`), the whole
+//!    shipment transaction (site lock, conflict probe, insert, per-day rollup, marks, summary
+//!    refresh). `ship_5000_vehicles`: every iteration new rows (fresh site id), so the figure is
+//!    real inserts, not skipped duplicates — target ≥ 10,000 records/s;
+//!    `reship_5000_stored_vehicles`: the same batch again (lost marks: every row a duplicate).
+//! 2. `overview` (printed, not criterion): `GET /api/v1/fleet?days=7` over HTTP from the fleet
+//!    API served in-process (request, query, JSON, transfer, the whole body read), over 1,000
+//!    bridges × a year, filled in SQL with generate_series: 1,000 sites with indicator states
+//!    (3 statistics × 4 bins), 365 days of per-day traffic each (1,100–1,300 vehicles/day),
+//!    5,000 alarms of which 1,000 open, and a year of hourly indicator snapshots for 20 of the
+//!    bridges; then each bridge's summary made by `fleet_refresh_summary`, as its shipments
+//!    would have. 200 timed requests after 20 warm-up ones; p50, p99 and max are printed.
+//!    Target p99 < 200 ms.
 //!
 //! `cargo bench --bench fleet -- --warm-up-time 1 --measurement-time 5`
 
@@ -19,7 +23,7 @@ mod postgres;
 
 use std::time::{Duration, Instant};
 
-use bridgewatch::fleet::api::{OVERVIEW_SQL, read_overview};
+use bridgewatch::fleet::api::{FleetState, OVERVIEW_SQL, Overview};
 use bridgewatch::fleet::{Central, EdgeStatus, Shipment};
 use bridgewatch::model::{VehicleRecord, WarningFlags, WeighResult};
 use bridgewatch::store::{ShipMarks, VehicleRow};
@@ -70,6 +74,7 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
                 let id = format!("bench-{site}");
                 let s = Shipment {
                     site_id: &id,
+                    edge_instance: "bench",
                     site_name: "bench",
                     vehicles: &rows,
                     snapshots: &[],
@@ -90,6 +95,31 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
                 assert_eq!(n.vehicles, BATCH as u64);
             }
             total
+        })
+    });
+    let id = "bench-reship".to_string();
+    let s = Shipment {
+        site_id: &id,
+        edge_instance: "bench",
+        site_name: "bench",
+        vehicles: &rows,
+        snapshots: &[],
+        alarms: &[],
+        alarm_events: &[],
+        calibrations: &[],
+        active_calibration: None,
+        marks: ShipMarks {
+            vehicles: BATCH as i64,
+            ..ShipMarks::default()
+        },
+        status: &status,
+        wall_ns: 0,
+    };
+    assert_eq!(rt.block_on(central.ship(&s)).unwrap().vehicles, BATCH as u64);
+    g.bench_function("reship_5000_stored_vehicles", |b| {
+        b.iter(|| {
+            let n = rt.block_on(central.ship(&s)).unwrap();
+            assert_eq!(n.vehicles, 0);
         })
     });
     g.finish();
@@ -123,6 +153,9 @@ SELECT 'bridge-' || lpad((1 + k % 1000)::text, 4, '0'), k, 'strain_gvw_mean_shif
        1388534400000000000 + k * 3600000000000, 1388534400000000000 + k * 3600000000000,
        CASE WHEN k <= 1000 THEN NULL ELSE 1388534400000000000 + k * 3600000000000 + 1 END
 FROM generate_series(1::bigint, 5000) AS k;
+
+-- Each bridge's summary, as its shipments keep it.
+SELECT count(fleet_refresh_summary(site_id)) FROM sites;
 "#;
 
 fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
@@ -159,22 +192,47 @@ fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
         .execute(central.pool())
         .await
         .unwrap();
+        // The fleet API, in-process on a loopback port; requests as a client makes them.
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("http://{}/api/v1/fleet?days=7", listener.local_addr().unwrap());
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(bridgewatch::fleet::api::serve(
+            listener,
+            FleetState {
+                central: central.clone(),
+                stale_after: Duration::from_secs(300),
+            },
+            async move {
+                let _ = stopped.await;
+            },
+        ));
+        let client = reqwest::Client::new();
         let mut times = Vec::new();
+        let mut bytes = 0;
         for i in 0..220 {
             let t0 = Instant::now();
-            let o = read_overview(central, 7, Duration::from_secs(300)).await.unwrap();
+            let r = client.get(&url).send().await.unwrap();
+            assert!(r.status().is_success());
+            let body = r.bytes().await.unwrap();
             let dt = t0.elapsed();
-            assert_eq!(o.bridges.len(), 1000);
-            assert_eq!(o.bridges[0].traffic_per_day.len(), 7);
+            bytes = body.len();
+            if i == 0 {
+                let o: Overview = serde_json::from_slice(&body).unwrap();
+                assert_eq!(o.bridges.len(), 1000);
+                assert_eq!(o.bridges[0].traffic_per_day.len(), 7);
+                assert_eq!(o.bridges[0].open_alarm_count, 1);
+            }
             if i >= 20 {
                 times.push(dt);
             }
         }
+        let _ = stop.send(());
+        server.await.unwrap().unwrap();
         times.sort();
         let p = |q: f64| times[((times.len() as f64 * q).ceil() as usize).min(times.len()) - 1];
         println!(
-            "overview (1,000 bridges × 365 days, read_overview = GET /api/v1/fleet without HTTP): \
-             p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} runs",
+            "overview (1,000 bridges × 365 days, GET /api/v1/fleet?days=7 over HTTP, {bytes} bytes): \
+             p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} requests",
             p(0.5).as_secs_f64() * 1e3,
             p(0.99).as_secs_f64() * 1e3,
             times.last().unwrap().as_secs_f64() * 1e3,
@@ -182,7 +240,10 @@ fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
         );
         let plan: Vec<(String,)> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "EXPLAIN (ANALYZE, BUFFERS) {}",
-            OVERVIEW_SQL.replace("$1::integer", "7")
+            OVERVIEW_SQL
+                .replace("$1", "7")
+                .replace("$2::text", "NULL::text")
+                .replace("= $2", "= NULL")
         )))
         .fetch_all(central.pool())
         .await
