@@ -39,6 +39,16 @@ groups:
         annotations:
           summary: "{{ $value }} bridges stale at once: check the central PostgreSQL"
 
+      - alert: BridgeSiteIdConflict
+        # A second edge is shipping under this bridge's site id and is refused (docs/fleet.md,
+        # "One edge per site id"): its rows pile up unshipped until its site_id is fixed.
+        expr: bridgewatch_fleet_site_conflict == 1
+        labels:
+          severity: critical
+        annotations:
+          summary: "Two edges ship as {{ $labels.site_id }}: the second one is refused"
+          description: "sites.conflict_instance names the refused edge. Give it its own [daemon] site_id; if it replaces the old edge, release the site: UPDATE sites SET edge_instance = NULL WHERE site_id = '{{ $labels.site_id }}'."
+
       - alert: BridgeOpenAlarms
         expr: bridgewatch_fleet_open_alarms > 0
         labels:
