@@ -115,7 +115,10 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
         status: &status,
         wall_ns: 0,
     };
-    assert_eq!(rt.block_on(central.ship(&s)).unwrap().vehicles, BATCH as u64);
+    assert_eq!(
+        rt.block_on(central.ship(&s)).unwrap().vehicles,
+        BATCH as u64
+    );
     g.bench_function("reship_5000_stored_vehicles", |b| {
         b.iter(|| {
             let n = rt.block_on(central.ship(&s)).unwrap();

@@ -300,7 +300,11 @@ async fn assert_summary_exact(store: &Store, central: &Central, site: &str) {
         .map(|a| (a.started_ns, a.rule.clone(), a.bin, a.state.clone()))
         .collect();
     assert_eq!(got, open, "{site}: summary open alarms");
-    assert_eq!(b.open_alarm_count, open.len() as i64, "{site}: open alarm count");
+    assert_eq!(
+        b.open_alarm_count,
+        open.len() as i64,
+        "{site}: open alarm count"
+    );
     let newest = store.latest_snapshot().await.unwrap();
     assert_eq!(
         b.indicators,
@@ -864,9 +868,16 @@ async fn a_second_edge_with_the_same_site_id_is_refused_and_shown() {
     )
     .await
     .unwrap();
-    let (ia, ib) = (a.edge_instance().await.unwrap(), b.edge_instance().await.unwrap());
+    let (ia, ib) = (
+        a.edge_instance().await.unwrap(),
+        b.edge_instance().await.unwrap(),
+    );
     assert_ne!(ia, ib, "two databases, two instances");
-    assert_eq!(a.edge_instance().await.unwrap(), ia, "the instance id is kept");
+    assert_eq!(
+        a.edge_instance().await.unwrap(),
+        ia,
+        "the instance id is kept"
+    );
     assert_eq!(ia.len(), 32);
 
     let live = Arc::new(Live::new(Duration::from_secs(30)));
@@ -989,7 +1000,10 @@ async fn a_second_edge_with_the_same_site_id_is_refused_and_shown() {
         .text()
         .await
         .unwrap();
-    assert!(overview_html.contains("href=\"/sites/"), "the overview links each bridge");
+    assert!(
+        overview_html.contains("href=\"/sites/"),
+        "the overview links each bridge"
+    );
     assert_eq!(
         reqwest::get(format!("{base}/sites/nowhere"))
             .await
@@ -1021,7 +1035,10 @@ async fn a_second_edge_with_the_same_site_id_is_refused_and_shown() {
         "{counts}"
     );
     for (c, e) in counts["days"].as_array().unwrap().iter().zip(&edge_days) {
-        assert_eq!((c["day"].as_str().unwrap(), c["count"].as_i64().unwrap()), (e.day.as_str(), e.count));
+        assert_eq!(
+            (c["day"].as_str().unwrap(), c["count"].as_i64().unwrap()),
+            (e.day.as_str(), e.count)
+        );
     }
     let bad = reqwest::get(format!("{base}/api/v1/fleet?days=32"))
         .await

@@ -213,11 +213,15 @@ impl SummaryRow {
         if let Some(end) = self.end_day {
             let n = self.traffic.len() as i64;
             for (k, count) in self.traffic.iter().enumerate() {
-                let (y, m, d) = crate::model::time::civil_from_days(i64::from(end) - n + 1 + k as i64);
+                let (y, m, d) =
+                    crate::model::time::civil_from_days(i64::from(end) - n + 1 + k as i64);
                 if k > 0 {
                     out.push(b',');
                 }
-                let _ = write!(out, "{{\"day\":\"{y:04}-{m:02}-{d:02}\",\"count\":{count}}}");
+                let _ = write!(
+                    out,
+                    "{{\"day\":\"{y:04}-{m:02}-{d:02}\",\"count\":{count}}}"
+                );
             }
         }
         out.extend_from_slice(b"]}");

@@ -515,7 +515,6 @@ macro_rules! vehicles_sql {
 const VEHICLES_INSERT: &str = vehicles_sql!("");
 const VEHICLES_UPSERT: &str = vehicles_sql!("ON CONFLICT DO NOTHING");
 
-
 /// The overview's digest of an indicator snapshot (`monitor::IndicatorSnapshot` as JSON): its
 /// phase and, per statistic and temperature bin, the bounds, whether the baseline is frozen and
 /// the two headline indicators — a few hundred bytes instead of the snapshot's histograms.
