@@ -7,7 +7,11 @@
 //!    refresh). `ship_5000_vehicles`: every iteration new rows (fresh site id), so the figure is
 //!    real inserts, not skipped duplicates — target ≥ 10,000 records/s;
 //!    `reship_5000_stored_vehicles`: the same batch again (lost marks: every row a duplicate).
-//! 2. `overview` (printed, not criterion): `GET /api/v1/fleet?days=7` over HTTP from the fleet
+//! 2. `drain` (printed, not criterion): the whole path of one bridge catching up — an edge
+//!    SQLite holding a backlog of 50,000 vehicles, the real shipper (`fleet::ship`, batches of
+//!    5,000) from its start until the central marks reach the edge's last row: what a bridge's
+//!    backlog drains at, edge reads included.
+//! 3. `overview` (printed, not criterion): `GET /api/v1/fleet?days=7` over HTTP from the fleet
 //!    API served in-process (request, query, JSON, transfer, the whole body read), over 1,000
 //!    bridges × a year, filled in SQL with generate_series: 1,000 sites with indicator states
 //!    (3 statistics × 4 bins), 365 days of per-day traffic each (1,100–1,300 vehicles/day),
@@ -256,6 +260,61 @@ fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
     });
 }
 
+fn drain(rt: &tokio::runtime::Runtime, url: &str) {
+    use bridgewatch::daemon::status::{Live, Metrics};
+    use bridgewatch::store::Store;
+    use std::sync::Arc;
+    const N: usize = 50_000;
+    rt.block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_path(&dir.path().join("edge.db")).await.unwrap();
+        let mut rows = backlog(N);
+        // Another bridge's times than the ingest runs', so the rows are new.
+        for r in &mut rows {
+            r.record.time_ns += 400 * 86_400 * NS;
+        }
+        for chunk in rows.chunks(5000) {
+            let batch: Vec<_> = chunk.iter().map(|r| (r.record.clone(), None)).collect();
+            store.insert_vehicles(&batch).await.unwrap();
+        }
+        let cfg = bridgewatch::fleet::ShipConfig {
+            site_id: "bench-drain".into(),
+            site_name: "drain".into(),
+            url: url.into(),
+            batch: BATCH as u32,
+            interval: Duration::from_millis(100),
+            max_backoff: Duration::from_secs(1),
+        };
+        let (stop, rx) = tokio::sync::watch::channel(false);
+        let t0 = Instant::now();
+        let task = bridgewatch::fleet::ship::spawn(
+            store.clone(),
+            cfg,
+            Arc::new(Live::new(Duration::from_secs(30))),
+            Arc::new(Metrics::new()),
+            rx,
+        );
+        let central = Central::connect(url, 1).await.unwrap();
+        loop {
+            let m = central.site_marks("bench-drain").await.unwrap();
+            if m.is_some_and(|m| m.vehicles == N as i64) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let dt = t0.elapsed();
+        stop.send(true).unwrap();
+        task.await.unwrap();
+        println!(
+            "drain: an edge backlog of {N} vehicles shipped by fleet::ship in {:.2} s = {:.0} records/s \
+             (connect, migrations check and edge reads included)",
+            dt.as_secs_f64(),
+            N as f64 / dt.as_secs_f64()
+        );
+        central.close().await;
+    });
+}
+
 fn main() {
     let Some(pg) = postgres::server_or_skip("bench fleet") else {
         return;
@@ -264,6 +323,7 @@ fn main() {
     let central = rt.block_on(Central::connect(&pg.url(), 4)).unwrap();
     let mut c = Criterion::default().configure_from_args();
     ingest(&mut c, &rt, &central);
+    drain(&rt, &pg.url());
     overview(&rt, &central);
     c.final_summary();
 }
