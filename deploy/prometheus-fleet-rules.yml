@@ -47,7 +47,7 @@ groups:
           severity: critical
         annotations:
           summary: "Two edges ship as {{ $labels.site_id }}: the second one is refused"
-          description: "sites.conflict_instance names the refused edge. Give it its own [daemon] site_id; if it replaces the old edge, release the site: UPDATE sites SET edge_instance = NULL WHERE site_id = '{{ $labels.site_id }}'."
+          description: "sites.conflict_instance names the refused edge. Give it its own [daemon] site_id; if it replaces the old edge, release the site: UPDATE sites SET edge_instance = NULL, marks = '{}' WHERE site_id = '{{ $labels.site_id }}'."
 
       - alert: BridgeOpenAlarms
         expr: bridgewatch_fleet_open_alarms > 0

@@ -1049,7 +1049,7 @@ async fn a_second_edge_with_the_same_site_id_is_refused_and_shown() {
     // The documented release: A is retired, its site id released, B claims it and ships.
     stop_a.send(true).unwrap();
     task_a.await.unwrap();
-    sqlx::query("UPDATE sites SET edge_instance = NULL WHERE site_id = $1")
+    sqlx::query("UPDATE sites SET edge_instance = NULL, marks = '{}' WHERE site_id = $1")
         .bind(site)
         .execute(central.pool())
         .await

@@ -37,7 +37,7 @@ pub enum FleetError {
     #[error("inconsistent shipment: {0}")]
     Inconsistent(String),
     #[error(
-        "site id {site_id:?} is shipped by another edge (instance {owner}); this edge is instance {instance}, so its shipment was refused: give every bridge its own [daemon] site_id, or, if this edge replaces that one, release the site in the central database: UPDATE sites SET edge_instance = NULL WHERE site_id = '{site_id}'"
+        "site id {site_id:?} is shipped by another edge (instance {owner}); this edge is instance {instance}, so its shipment was refused: give every bridge its own [daemon] site_id, or, if this edge replaces that one, release the site in the central database: UPDATE sites SET edge_instance = NULL, marks = '{{}}' WHERE site_id = '{site_id}'"
     )]
     SiteConflict {
         site_id: String,
