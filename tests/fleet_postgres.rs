@@ -1149,3 +1149,85 @@ async fn migration_2_backfills_the_summary_of_existing_bridges() {
     assert!(b2.traffic_per_day.is_empty() && b2.open_alarms.is_empty() && b2.last_data.is_none());
     central.close().await;
 }
+
+/// The vehicles' two insert paths (plain when no key of the batch is stored, `ON CONFLICT`
+/// otherwise) store exactly the new keys, and the per-day rollup and the summary count exactly
+/// those: interleaved times without a shared key, a half-stored batch, a repeated batch, and a
+/// batch holding one new key twice.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn overlapping_batches_insert_exactly_their_new_keys() {
+    let Some(pg) = postgres::server_or_skip("fleet_postgres") else {
+        return;
+    };
+    let central = Central::connect(&pg.url(), 2).await.unwrap();
+    let status = bridgewatch::fleet::EdgeStatus::default();
+    let rows = |ids: &[i64]| -> Vec<VehicleRow> {
+        ids.iter()
+            .map(|&i| VehicleRow {
+                id: i + 1,
+                record: vehicle(i),
+            })
+            .collect()
+    };
+    let ship = |v: Vec<VehicleRow>| {
+        let central = central.clone();
+        let status = status.clone();
+        async move {
+            central
+                .ship(&bridgewatch::fleet::Shipment {
+                    site_id: "paths",
+                    edge_instance: "one",
+                    site_name: "paths",
+                    vehicles: &v,
+                    snapshots: &[],
+                    alarms: &[],
+                    alarm_events: &[],
+                    calibrations: &[],
+                    active_calibration: None,
+                    marks: ShipMarks::default(),
+                    status: &status,
+                    wall_ns: bridgewatch::model::time::now_ns(),
+                })
+                .await
+                .unwrap()
+                .vehicles
+        }
+    };
+    let even: Vec<i64> = (0..200).step_by(2).collect();
+    let odd: Vec<i64> = (1..200).step_by(2).collect();
+    let half: Vec<i64> = (150..250).collect();
+    assert_eq!(ship(rows(&even)).await, 100, "a fresh batch");
+    assert_eq!(ship(rows(&odd)).await, 100, "same time span, no shared key");
+    assert_eq!(ship(rows(&half)).await, 50, "150..200 stored, 200..250 new");
+    assert_eq!(ship(rows(&half)).await, 0, "all stored");
+    assert_eq!(ship(rows(&[300, 300, 301])).await, 2, "one new key twice");
+    let pool = central.pool();
+    let (n, distinct): (i64, i64) = sqlx::query_as(
+        "SELECT count(*), count(DISTINCT (time_ns, lane)) FROM vehicles WHERE site_id = 'paths'",
+    )
+    .fetch_one(pool)
+    .await
+    .unwrap();
+    assert_eq!((n, distinct), (252, 252));
+    let by_day: Vec<(String, i64)> = sqlx::query_as(
+        "SELECT fleet_day(time_ns)::text, count(*) FROM vehicles WHERE site_id = 'paths' \
+         GROUP BY 1 ORDER BY 1",
+    )
+    .fetch_all(pool)
+    .await
+    .unwrap();
+    let rollup: Vec<(String, i64)> = sqlx::query_as(
+        "SELECT day::text, vehicles FROM vehicle_days WHERE site_id = 'paths' ORDER BY day",
+    )
+    .fetch_all(pool)
+    .await
+    .unwrap();
+    assert_eq!(rollup, by_day);
+    // i ≤ 301 at 10 s steps from 2014-01-31T23:00Z: all within that day's last hour.
+    assert_eq!(by_day, [("2014-01-31".to_string(), 252)]);
+    let o = read_overview(&central, 1, Duration::from_secs(300))
+        .await
+        .unwrap();
+    assert_eq!(o.bridges[0].traffic_per_day[0].count, 252, "the summary");
+    central.close().await;
+}
