@@ -4,7 +4,10 @@
 //! The per-bridge routes answer in the edge API's JSON shapes (`VehiclePage`, `AlarmList`,
 //! the indicator history), with the edge's row ids as `id`, so a client written for one bridge
 //! reads the fleet's copy of it. What the fleet serves that an edge does not: the overview of
-//! every bridge and the fleet metrics (bridges stale, backlog per bridge). What it does not
+//! every bridge (and a page per bridge) and the fleet metrics (bridges stale, backlog per bridge,
+//! site-id conflicts). The overview reads one `sites` row per bridge — the summary each
+//! shipment keeps (migration 0002) — and copies its JSON parts into the response as they are,
+//! which is what keeps 1,000 bridges well under the 200 ms target (docs/fleet.md). What it does not
 //! serve: event signals and analysis (they stay at the edge), rejected events, live status
 //! beyond what the edge reported at its last shipment, and every state-changing command
 //! (acknowledge, calibrate: those belong to the bridge's own daemon, which ships the result).
