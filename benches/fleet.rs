@@ -2,15 +2,23 @@
 //! needs Debian's `postgresql` server binaries):
 //!
 //! 1. `central_ingest`: a fleet catching up after an outage — `Central::ship` of full batches of
-//!    backlog vehicle records (5,000 per shipment, the default `ship_batch`), every iteration
-//!    new rows (fresh site id), so the figure is real inserts, not skipped duplicates. Target
-//!    ≥ 10,000 records/s.
-//! 2. `overview` (printed, not criterion): the fleet overview query (`fleet::api::OVERVIEW_SQL`,
-//!    what `GET /api/v1/fleet` runs) over 1,000 bridges × a year, filled in SQL with
-//!    generate_series: 1,000 sites with indicator states (3 statistics × 4 bins), 365 days of
-//!    per-day traffic each (1,200 vehicles/day), 5,000 alarms of which 1,000 open, and a
-//!    year of hourly indicator snapshots for 20 of the bridges. 200 timed runs after 20 warm-up
-//!    runs; p50, p99 and max are printed. Target p99 < 200 ms.
+//!    backlog vehicle records (5,000 per shipment, the default `ship_batch`), the whole
+//!    shipment transaction (site lock, conflict probe, insert, per-day rollup, marks, summary
+//!    refresh). `ship_5000_vehicles`: every iteration new rows (fresh site id), so the figure is
+//!    real inserts, not skipped duplicates — target ≥ 10,000 records/s;
+//!    `reship_5000_stored_vehicles`: the same batch again (lost marks: every row a duplicate).
+//! 2. `drain` (printed, not criterion): the whole path of one bridge catching up — an edge
+//!    SQLite holding a backlog of 50,000 vehicles, the real shipper (`fleet::ship`, batches of
+//!    5,000) from its start until the central marks reach the edge's last row: what a bridge's
+//!    backlog drains at, edge reads included.
+//! 3. `overview` (printed, not criterion): `GET /api/v1/fleet?days=7` over HTTP from the fleet
+//!    API served in-process (request, query, JSON, transfer, the whole body read), over 1,000
+//!    bridges × a year, filled in SQL with generate_series: 1,000 sites with indicator states
+//!    (3 statistics × 4 bins), 365 days of per-day traffic each (1,100–1,300 vehicles/day),
+//!    5,000 alarms of which 1,000 open, and a year of hourly indicator snapshots for 20 of the
+//!    bridges; then each bridge's summary made by `fleet_refresh_summary`, as its shipments
+//!    would have. 200 timed requests after 20 warm-up ones; p50, p99 and max are printed.
+//!    Target p99 < 200 ms.
 //!
 //! `cargo bench --bench fleet -- --warm-up-time 1 --measurement-time 5`
 
@@ -19,7 +27,7 @@ mod postgres;
 
 use std::time::{Duration, Instant};
 
-use bridgewatch::fleet::api::{OVERVIEW_SQL, read_overview};
+use bridgewatch::fleet::api::{FleetState, OVERVIEW_SQL, Overview};
 use bridgewatch::fleet::{Central, EdgeStatus, Shipment};
 use bridgewatch::model::{VehicleRecord, WarningFlags, WeighResult};
 use bridgewatch::store::{ShipMarks, VehicleRow};
@@ -71,6 +79,7 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
                 let id = format!("bench-{site}");
                 let s = Shipment {
                     site_id: &id,
+                    edge_instance: "bench",
                     site_name: "bench",
                     vehicles: &rows,
                     snapshots: &[],
@@ -91,6 +100,34 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
                 assert_eq!(n.vehicles, BATCH as u64);
             }
             total
+        })
+    });
+    let id = "bench-reship".to_string();
+    let s = Shipment {
+        site_id: &id,
+        edge_instance: "bench",
+        site_name: "bench",
+        vehicles: &rows,
+        snapshots: &[],
+        alarms: &[],
+        alarm_events: &[],
+        calibrations: &[],
+        active_calibration: None,
+        marks: ShipMarks {
+            vehicles: BATCH as i64,
+            ..ShipMarks::default()
+        },
+        status: &status,
+        wall_ns: 0,
+    };
+    assert_eq!(
+        rt.block_on(central.ship(&s)).unwrap().vehicles,
+        BATCH as u64
+    );
+    g.bench_function("reship_5000_stored_vehicles", |b| {
+        b.iter(|| {
+            let n = rt.block_on(central.ship(&s)).unwrap();
+            assert_eq!(n.vehicles, 0);
         })
     });
     g.finish();
@@ -124,6 +161,9 @@ SELECT 'bridge-' || lpad((1 + k % 1000)::text, 4, '0'), k, 'strain_gvw_mean_shif
        1388534400000000000 + k * 3600000000000, 1388534400000000000 + k * 3600000000000,
        CASE WHEN k <= 1000 THEN NULL ELSE 1388534400000000000 + k * 3600000000000 + 1 END
 FROM generate_series(1::bigint, 5000) AS k;
+
+-- Each bridge's summary, as its shipments keep it.
+SELECT count(fleet_refresh_summary(site_id)) FROM sites;
 "#;
 
 fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
@@ -160,22 +200,47 @@ fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
         .execute(central.pool())
         .await
         .unwrap();
+        // The fleet API, in-process on a loopback port; requests as a client makes them.
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("http://{}/api/v1/fleet?days=7", listener.local_addr().unwrap());
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(bridgewatch::fleet::api::serve(
+            listener,
+            FleetState {
+                central: central.clone(),
+                stale_after: Duration::from_secs(300),
+            },
+            async move {
+                let _ = stopped.await;
+            },
+        ));
+        let client = reqwest::Client::new();
         let mut times = Vec::new();
+        let mut bytes = 0;
         for i in 0..220 {
             let t0 = Instant::now();
-            let o = read_overview(central, 7, Duration::from_secs(300)).await.unwrap();
+            let r = client.get(&url).send().await.unwrap();
+            assert!(r.status().is_success());
+            let body = r.bytes().await.unwrap();
             let dt = t0.elapsed();
-            assert_eq!(o.bridges.len(), 1000);
-            assert_eq!(o.bridges[0].traffic_per_day.len(), 7);
+            bytes = body.len();
+            if i == 0 {
+                let o: Overview = serde_json::from_slice(&body).unwrap();
+                assert_eq!(o.bridges.len(), 1000);
+                assert_eq!(o.bridges[0].traffic_per_day.len(), 7);
+                assert_eq!(o.bridges[0].open_alarm_count, 1);
+            }
             if i >= 20 {
                 times.push(dt);
             }
         }
+        let _ = stop.send(());
+        server.await.unwrap().unwrap();
         times.sort();
         let p = |q: f64| times[((times.len() as f64 * q).ceil() as usize).min(times.len()) - 1];
         println!(
-            "overview (1,000 bridges × 365 days, read_overview = GET /api/v1/fleet without HTTP): \
-             p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} runs",
+            "overview (1,000 bridges × 365 days, GET /api/v1/fleet?days=7 over HTTP, {bytes} bytes): \
+             p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} requests",
             p(0.5).as_secs_f64() * 1e3,
             p(0.99).as_secs_f64() * 1e3,
             times.last().unwrap().as_secs_f64() * 1e3,
@@ -183,13 +248,71 @@ fn overview(rt: &tokio::runtime::Runtime, central: &Central) {
         );
         let plan: Vec<(String,)> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "EXPLAIN (ANALYZE, BUFFERS) {}",
-            OVERVIEW_SQL.replace("$1::integer", "7")
+            OVERVIEW_SQL
+                .replace("$1", "7")
+                .replace("$2::text", "NULL::text")
+                .replace("= $2", "= NULL")
         )))
         .fetch_all(central.pool())
         .await
         .unwrap();
         let last = plan.iter().rev().take(2).map(|p| p.0.clone()).collect::<Vec<_>>();
         println!("overview query plan tail: {last:?}");
+    });
+}
+
+fn drain(rt: &tokio::runtime::Runtime, url: &str) {
+    use bridgewatch::daemon::status::{Live, Metrics};
+    use bridgewatch::store::Store;
+    use std::sync::Arc;
+    const N: usize = 50_000;
+    rt.block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_path(&dir.path().join("edge.db")).await.unwrap();
+        let mut rows = backlog(N);
+        // Another bridge's times than the ingest runs', so the rows are new.
+        for r in &mut rows {
+            r.record.time_ns += 400 * 86_400 * NS;
+        }
+        for chunk in rows.chunks(5000) {
+            let batch: Vec<_> = chunk.iter().map(|r| (r.record.clone(), None)).collect();
+            store.insert_vehicles(&batch).await.unwrap();
+        }
+        let cfg = bridgewatch::fleet::ShipConfig {
+            site_id: "bench-drain".into(),
+            site_name: "drain".into(),
+            url: url.into(),
+            batch: BATCH as u32,
+            interval: Duration::from_millis(100),
+            max_backoff: Duration::from_secs(1),
+        };
+        let (stop, rx) = tokio::sync::watch::channel(false);
+        let t0 = Instant::now();
+        let task = bridgewatch::fleet::ship::spawn(
+            store.clone(),
+            cfg,
+            Arc::new(Live::new(Duration::from_secs(30))),
+            Arc::new(Metrics::new()),
+            rx,
+        );
+        let central = Central::connect(url, 1).await.unwrap();
+        loop {
+            let m = central.site_marks("bench-drain").await.unwrap();
+            if m.is_some_and(|m| m.vehicles == N as i64) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let dt = t0.elapsed();
+        stop.send(true).unwrap();
+        task.await.unwrap();
+        println!(
+            "drain: an edge backlog of {N} vehicles shipped by fleet::ship in {:.2} s = {:.0} records/s \
+             (connect, migrations check and edge reads included)",
+            dt.as_secs_f64(),
+            N as f64 / dt.as_secs_f64()
+        );
+        central.close().await;
     });
 }
 
@@ -201,6 +324,7 @@ fn main() {
     let central = rt.block_on(Central::connect(&pg.url(), 4)).unwrap();
     let mut c = Criterion::default().configure_from_args();
     ingest(&mut c, &rt, &central);
+    drain(&rt, &pg.url());
     overview(&rt, &central);
     c.final_summary();
 }
