@@ -3,7 +3,8 @@
 
 usage: scripts/narrow-pub.py REPO PATH...   (files or folders under REPO, relative; e.g.
        `scripts/narrow-pub.py . crates/core/src src`), or REPO --resume (take the `pub(crate)`
-       lines of the working tree's uncommitted diff as the narrowed set and go on checking).
+       lines of the working tree's uncommitted diff as the narrowed set and go on checking), or
+       REPO --since=REV PATH... (narrow only the `pub` lines added since the commit REV).
 
 The rule it keeps (ARCHITECTURE.md, "Conventions"): an item is `pub` only when another crate of
 the workspace (the service, the binary, an integration test, a bench) or a public signature
@@ -41,7 +42,22 @@ def rs_files(repo, paths):
                     yield os.path.relpath(os.path.join(d, f), repo)
 
 
-def narrow(repo, paths, keep):
+def added_since(repo, rev):
+    """Lines added since `rev`, per file: only those are narrowed with `--since=REV`."""
+    out = subprocess.run(["git", "diff", "-U0", rev], cwd=repo, capture_output=True, text=True).stdout
+    added, rel, ln = {}, None, 0
+    for line in out.splitlines():
+        if line.startswith("+++ "):
+            rel = line[6:]
+        elif line.startswith("@@"):
+            ln = int(re.search(r"\+(\d+)", line).group(1))
+        elif line.startswith("+") and rel:
+            added.setdefault(rel, set()).add(ln)
+            ln += 1
+    return added
+
+
+def narrow(repo, paths, keep, only=None):
     changed = {}
     for rel in rs_files(repo, paths):
         if rel in CRATE_ROOTS:
@@ -54,6 +70,8 @@ def narrow(repo, paths, keep):
             if not m:
                 continue
             if any(k in line for k in keep.get(rel, ())):
+                continue
+            if only is not None and (i + 1) not in only.get(rel, ()):
                 continue
             lines[i] = ITEM.sub(lambda m: m.group(1) + "pub(crate) ", line, count=1)
             changed.setdefault(rel, set()).add(i + 1)
@@ -176,6 +194,8 @@ def main():
     keep = {}
     if paths == ["--resume"]:
         changed = from_git(repo)
+    elif paths and paths[0].startswith("--since="):
+        changed = narrow(repo, paths[1:], keep, added_since(repo, paths[0][8:]))
     else:
         changed = narrow(repo, paths, keep)
     total = sum(len(v) for v in changed.values())

@@ -80,7 +80,7 @@ impl Live {
     }
 
     /// A copy of the self-calibration's state.
-    pub fn selfcal(&self) -> SelfCalView {
+    pub(crate) fn selfcal(&self) -> SelfCalView {
         match self.selfcal.read() {
             Ok(g) => g.clone(),
             Err(p) => p.into_inner().clone(),

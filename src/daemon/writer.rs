@@ -127,7 +127,7 @@ pub struct Writer {
 }
 
 /// The alarm rule of a lane's self-calibration drift (one open alarm per lane).
-pub fn selfcal_rule(lane: u8) -> String {
+pub(crate) fn selfcal_rule(lane: u8) -> String {
     format!("selfcal_drift_lane{lane}")
 }
 
@@ -169,7 +169,7 @@ impl Writer {
     }
 
     /// Turns the self-calibration on with this state (restored from the checkpoint or new).
-    pub fn with_selfcal(mut self, selfcal: Option<SelfCalibration>) -> Self {
+    pub(crate) fn with_selfcal(mut self, selfcal: Option<SelfCalibration>) -> Self {
         self.next_calibration_id = selfcal.as_ref().and_then(|s| s.calibration_id());
         self.selfcal = selfcal;
         self.publish_selfcal();
@@ -178,12 +178,12 @@ impl Writer {
 
     /// The calibration `id` was sent to the weighing thread: the trackers reset to it where the
     /// swap falls in the stream.
-    pub fn calibration_sent(&mut self, id: i64) {
+    pub(crate) fn calibration_sent(&mut self, id: i64) {
         self.next_calibration_id = Some(id);
     }
 
     /// The self-calibration's state as the API shows it.
-    pub fn selfcal_view(&self) -> SelfCalView {
+    pub(crate) fn selfcal_view(&self) -> SelfCalView {
         let cfg = self.monitor.config().selfcal;
         match &self.selfcal {
             Some(s) => SelfCalView {

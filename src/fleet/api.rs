@@ -245,7 +245,7 @@ async fn read_summaries(
 }
 
 /// The overview as `GET /api/v1/fleet` sends it (JSON bytes of an `Overview`).
-pub async fn overview_json(
+pub(crate) async fn overview_json(
     central: &Central,
     days: u32,
     stale_after: Duration,
@@ -278,7 +278,7 @@ pub async fn read_overview(
 }
 
 /// One bridge's overview entry, `None` for an unknown site id.
-pub async fn read_bridge(
+pub(crate) async fn read_bridge(
     central: &Central,
     site: &str,
     days: u32,
@@ -344,7 +344,7 @@ async fn bridge(
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct CountsParams {
+pub(crate) struct CountsParams {
     pub from: Option<String>,
     pub to: Option<String>,
 }
@@ -399,7 +399,7 @@ async fn known_site(st: &FleetState, site: &str) -> Result<(), ApiError> {
 /// weight filters the central indexes do not serve (a request for them gets a 400).
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct CentralVehiclesParams {
+pub(crate) struct CentralVehiclesParams {
     pub from: Option<String>,
     pub to: Option<String>,
     pub lane: Option<u8>,

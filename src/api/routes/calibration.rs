@@ -36,7 +36,9 @@ pub(crate) struct CalibrationList {
 /// `GET /api/v1/calibration/selfcal`: the steer-axle self-calibration as last committed — per
 /// lane the correction applied to the reported weights, the trucks in the window, the reference
 /// and `drift_exceeded` (docs/calibration.md, "Between campaigns").
-pub async fn selfcal(State(st): State<AppState>) -> Json<crate::daemon::status::SelfCalView> {
+pub(crate) async fn selfcal(
+    State(st): State<AppState>,
+) -> Json<crate::daemon::status::SelfCalView> {
     Json(st.live.selfcal())
 }
 

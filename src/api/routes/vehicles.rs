@@ -115,7 +115,7 @@ pub(crate) struct VehicleView {
 /// in force when the vehicle was weighed (1 without self-calibration). `strain` stays what the
 /// campaign's calibration made, which the damage indicators use.
 #[derive(Debug, Serialize)]
-pub struct ReportedWeights {
+pub(crate) struct ReportedWeights {
     pub selfcal_factor: f64,
     pub gvw_n: f64,
     pub axle_loads_n: Vec<f64>,

@@ -24,7 +24,7 @@ pub const MAX_RECORD_BYTES: u64 = 32 << 20;
 const ZSTD_WINDOW_LOG_MAX: u32 = 25;
 
 /// A little-endian cursor over a record body that never reads past its end.
-pub struct ByteCursor<'a> {
+pub(crate) struct ByteCursor<'a> {
     buf: &'a [u8],
     what: &'static str,
 }

@@ -329,7 +329,7 @@ pub(crate) struct PassSpan {
 impl PassSpan {
     /// The span of a record of `site`: from its first axle's arrival on the bridge to its last
     /// axle's exit at the measured speed.
-    pub fn of(site: &Site, r: &VehicleRecord) -> Self {
+    pub(crate) fn of(site: &Site, r: &VehicleRecord) -> Self {
         let length = site.bridge.length_m() + r.spacings_m.iter().sum::<f64>();
         let dur = if r.speed_mps > 0.0 {
             length / r.speed_mps

@@ -34,7 +34,7 @@ pub(crate) mod split;
 /// Synthetic events with known answers, for tests and benchmarks (feature `testkit`).
 #[cfg(any(test, feature = "testkit"))]
 pub mod testkit;
-pub mod transverse;
+pub(crate) mod transverse;
 pub(crate) mod weigh;
 
 #[cfg(test)]
