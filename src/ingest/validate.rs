@@ -12,8 +12,13 @@
 //!
 //! Samples the logger marked invalid are not checked: their value means nothing and the weighing
 //! engine never uses it. A saturated-but-plausible sample (a strain gauge at its range) is the
-//! engine's business (`[wim] saturation_strain`, per sample); the edge bounds here are far above
-//! any sensor's range and only catch values that cannot be a measurement.
+//! engine's business (`[wim] saturation_level`, per sample); the edge bounds here are far above
+//! any sensor's range and only catch values that cannot be a measurement. They follow each
+//! channel's own scale (issue 14: a logger exports its own units, peaks of 0.1–1.0, which an
+//! absolute strain bound of 0.1 refused): the physical bound divided by the channel's
+//! `scale_to_si`, or, when the site gives the logger's full scale (`[wim] saturation_level`, in
+//! the channels' own units, which also covers a scale nobody knows), ten times that full scale —
+//! a logger cannot write a valid sample beyond its range.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -32,11 +37,37 @@ pub struct BlockLimits {
     /// (`time_backwards`), s.
     pub overlap_tolerance_s: f64,
     /// Largest |strain| (plain ratio) of a valid sample: 0.1 = 100,000 µε, no material survives it.
+    /// In a channel's own units the bound is this over its `scale_to_si` (see [`Self::bound`]).
     pub max_abs_strain: f64,
     /// Largest |acceleration| of a valid sample, m/s² (10,000 m/s² ≈ 1,000 g).
     pub max_abs_acceleration_mps2: f64,
     /// Largest |deflection| of a valid sample, m.
     pub max_abs_deflection_m: f64,
+    /// With the logger's full scale known (`[wim] saturation_level`, channels' own units), a
+    /// strain sample beyond this many full scales is refused instead.
+    pub full_scales: f64,
+}
+
+impl BlockLimits {
+    /// The plausibility bound of a valid sample of `channel`, in the channel's own units: the
+    /// physical bound of its kind over its `scale_to_si` (so a channel in µε, in logger units of
+    /// 1e-4 strain or in strain gets the same physical bound), or — for strain, when the site
+    /// gives the logger's full scale `saturation_level` — `full_scales` times that full scale.
+    pub fn bound(&self, channel: &crate::config::Channel, saturation_level: Option<f64>) -> f64 {
+        let physical = match channel.kind {
+            ChannelKind::Strain => self.max_abs_strain,
+            ChannelKind::Acceleration => self.max_abs_acceleration_mps2,
+            ChannelKind::Deflection => self.max_abs_deflection_m,
+        };
+        let full_scale = saturation_level.filter(|s| s.is_finite() && *s > 0.0);
+        match (channel.kind, full_scale) {
+            (ChannelKind::Strain, Some(s)) => self.full_scales * s,
+            _ if channel.scale_to_si.is_finite() && channel.scale_to_si > 0.0 => {
+                physical / channel.scale_to_si
+            }
+            _ => physical,
+        }
+    }
 }
 
 impl Default for BlockLimits {
@@ -47,6 +78,7 @@ impl Default for BlockLimits {
             max_abs_strain: 0.1,
             max_abs_acceleration_mps2: 1e4,
             max_abs_deflection_m: 10.0,
+            full_scales: 10.0,
         }
     }
 }
@@ -163,14 +195,7 @@ impl BlockValidator {
         let channels = site
             .channels
             .iter()
-            .map(|c| {
-                let bound = match c.kind {
-                    ChannelKind::Strain => limits.max_abs_strain,
-                    ChannelKind::Acceleration => limits.max_abs_acceleration_mps2,
-                    ChannelKind::Deflection => limits.max_abs_deflection_m,
-                };
-                (c.id, bound as f32)
-            })
+            .map(|c| (c.id, limits.bound(c, site.wim.saturation_level) as f32))
             .collect();
         Self {
             sample_rate_hz: site.sample_rate_hz,
@@ -461,6 +486,66 @@ mod tests {
             v.check(&block(&s, 1, T0 + 365 * 86_400 * NS_PER_S), now)
                 .is_ok()
         );
+    }
+
+    /// A logger-unit recording (issue 14: SiWIM exports its own units, a loaded truck peaks at
+    /// 0.1–1.0, here 1 unit = 1e-4 strain on channels that say "microstrain") is accepted: the
+    /// bound follows the channel's scale (0.1 strain over 1e-6 = 1e5 units), not the absolute
+    /// 0.1 that refused every truck. Garbage is still refused, and a channel declared in plain
+    /// strain keeps the 0.1 bound. With the logger's full scale known (`saturation_level` = 1.0
+    /// unit) the bound is ten full scales: 9.5 passes, 10.5 is refused.
+    #[test]
+    fn the_bound_follows_each_channel_scale_and_logger_units_pass() {
+        let s = site();
+        let now = T0 + 3600 * NS_PER_S;
+        let step = NS_PER_S * s.block_samples as i64 / i64::from(s.sample_rate_hz);
+        let logger_block = |seq: u64, peak: f32| {
+            let mut b = block(&s, seq, T0 + seq as i64 * step);
+            for (k, c) in b.channels.iter_mut().enumerate() {
+                let n = c.samples.len();
+                for (i, x) in c.samples.iter_mut().enumerate() {
+                    // A truck's half-sine in logger units, channel by channel 0.2–1.0 of `peak`.
+                    let shape = (std::f32::consts::PI * i as f32 / n as f32).sin();
+                    *x = 0.01 + peak * (0.2 + 0.05 * k as f32) * shape;
+                }
+            }
+            b
+        };
+        let mut v = validator(&s);
+        for (seq, peak) in [(0, 0.1), (1, 0.45), (2, 1.0)] {
+            assert_eq!(v.check(&logger_block(seq, peak), now), Ok(()), "peak {peak}");
+        }
+        let mut garbage = logger_block(3, 0.5);
+        garbage.channels[5].samples[100] = 2e5;
+        let err = v.check(&garbage, now).expect_err("2e5 units = 20 strain");
+        assert_eq!(err.reason, RefusalReason::Saturated, "{err}");
+        assert!(err.detail.contains("1e5"), "{}", err.detail);
+
+        // The same numbers on a site whose channels are in strain: 0.45 strain is garbage.
+        let mut strain_site = site();
+        for c in &mut strain_site.channels {
+            if c.kind == ChannelKind::Strain {
+                c.scale_to_si = 1.0;
+                c.units = "strain".into();
+            }
+        }
+        let mut v = validator(&strain_site);
+        let err = v
+            .check(&logger_block(0, 0.45), now)
+            .expect_err("beyond 0.1 strain");
+        assert_eq!(err.reason, RefusalReason::Saturated);
+
+        // The logger's full scale known: ten of them.
+        let mut fs_site = site();
+        fs_site.wim.saturation_level = Some(1.0);
+        let mut v = validator(&fs_site);
+        let mut b = logger_block(0, 1.0);
+        b.channels[0].samples[3] = 9.5;
+        assert_eq!(v.check(&b, now), Ok(()));
+        let mut b = logger_block(1, 1.0);
+        b.channels[0].samples[3] = -10.5;
+        let err = v.check(&b, now).expect_err("beyond ten full scales");
+        assert_eq!(err.reason, RefusalReason::Saturated);
     }
 
     #[test]

@@ -458,7 +458,7 @@ impl WimEngine {
     /// offset after a stale gap: every zero level again from the median of the first `lead`
     /// samples of the block (the idle noise is the sensors' and carries over).
     fn restart_levels(&mut self, block: &Block, lead: usize) {
-        let sat = self.cfg.saturation_strain;
+        let sat = self.cfg.saturation_level;
         let per: Vec<Vec<f64>> = block
             .channels
             .iter()

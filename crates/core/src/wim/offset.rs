@@ -9,11 +9,41 @@
 //! whatever units the channel is in — and the noise variance of each lane's weighing sum, used by
 //! the trigger level and the reduced χ².
 //!
+//! The noise variances are winsorised (issue 14): each idle sample's squared deviation counts at
+//! most (`CLIP_K` σ)², rescaled so that Gaussian noise is estimated without bias. Without the
+//! clip the estimate chased a vehicle's slowly rising response before it crossed the trigger
+//! level — at 0.6 µε of noise a light truck's sum, still below 8 σ, inflated σ faster than it
+//! rose, the level ran away to ten times its value and the lane stopped triggering for the rest
+//! of the stream (`light_trailer_axles_are_counted_at_three_times_the_noise`).
+//!
 //! Both trackers are serde types: their state goes into the daemon's checkpoint, so a restart
 //! continues with the zero levels it had instead of re-estimating them from a first block that
 //! may hold a vehicle (issue 15).
 
 use serde::{Deserialize, Serialize};
+
+/// A squared deviation counts at most `(CLIP_K·σ)²` in the noise variance (a Huber-type
+/// winsorised estimate): a response below the trigger level moves σ by at most a few per cent.
+pub const CLIP_K: f64 = 2.5;
+
+/// E[min(Z², CLIP_K²)] for a standard normal Z, (2Φ(c) − 1) − 2cφ(c) + 2c²(1 − Φ(c)) at
+/// c = 2.5: the clipped mean square of Gaussian noise, divided out so the estimate is unbiased.
+pub const CLIPPED_SECOND_MOMENT: f64 = 0.977_559_983_452_806_9;
+
+/// One EMA step of a noise variance `var` with deviation `d`: winsorised at `CLIP_K` σ once
+/// there is a σ to clip against (a zero variance — noise-free data — takes `d²` as it comes).
+#[inline]
+fn noise_step(var: f64, d: f64, alpha: f64) -> f64 {
+    let d2 = d * d;
+    let limit = CLIP_K * CLIP_K * var;
+    if var > 0.0 && d2 > limit {
+        var + alpha * (limit / CLIPPED_SECOND_MOMENT - var)
+    } else if var > 0.0 {
+        var + alpha * (d2 / CLIPPED_SECOND_MOMENT - var)
+    } else {
+        var + alpha * (d2 - var)
+    }
+}
 
 /// Per-channel running baselines and per-signal idle noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,7 +124,7 @@ impl ZeroTracker {
             *var = if var.is_nan() {
                 d * d
             } else {
-                *var + self.alpha * (d * d - *var)
+                noise_step(*var, d, self.alpha)
             };
         }
     }
@@ -210,7 +240,7 @@ impl NoiseTracker {
             } else {
                 let d = x - self.mean;
                 self.mean += self.alpha * d;
-                self.var += self.alpha * (d * d - self.var);
+                self.var = noise_step(self.var, d, self.alpha);
             }
         }
     }
@@ -273,6 +303,48 @@ mod tests {
         t.update(1.0 / 3.0);
         let back: NoiseTracker = serde_json::from_str(&serde_json::to_string(&t).unwrap()).unwrap();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn the_clip_constant_is_the_clipped_gaussian_second_moment() {
+        // Closed form with signal::special's Φ (erfc-based, ~1e-7) and φ.
+        let c = CLIP_K;
+        let phi = (-0.5 * c * c).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let cdf = crate::signal::special::normal_cdf(c);
+        let m = (2.0 * cdf - 1.0) - 2.0 * c * phi + 2.0 * c * c * (1.0 - cdf);
+        assert!((m - CLIPPED_SECOND_MOMENT).abs() < 1e-6, "{m}");
+    }
+
+    #[test]
+    fn the_winsorised_noise_is_unbiased_on_gaussian_noise_and_ignores_a_slow_ramp() {
+        // 200,000 samples of N(0, 2²) through a τ·fs = 1024 EMA from σ = 2: the mean of σ² over
+        // the last 100,000 samples within 2 % of 4 (the EMA's own spread is √(α/2) ≈ 2 % per
+        // sample, averaged over ~100 time constants → ~0.3 %).
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(5);
+        let n = Normal::new(0.0, 2.0).unwrap();
+        let mut t = NoiseTracker::new(2.0, 512.0);
+        t.start(&[-2.0, 0.0, 2.0]);
+        let mut acc = 0.0;
+        for i in 0..200_000 {
+            t.update(n.sample(&mut rng));
+            if i >= 100_000 {
+                acc += t.variance();
+            }
+        }
+        let mean_var = acc / 100_000.0;
+        assert!((mean_var / 4.0 - 1.0).abs() < 0.02, "{mean_var}");
+        // A vehicle's response rising from 0 to 8 σ over 60 samples on that noise (a light truck
+        // entering below the trigger level): σ grows by less than 20 % (≈ 12 % expected: at most
+        // (1 + 5.4 α) per sample above 2.5 σ; the unclipped update grows it by ≈ 47 %, and faster
+        // the higher the ramp goes — the runaway).
+        let before = t.variance().sqrt();
+        for k in 0..60 {
+            t.update(16.0 * f64::from(k) / 60.0 + n.sample(&mut rng));
+        }
+        let after = t.variance().sqrt();
+        assert!(after / before < 1.20, "{before} → {after}");
     }
 
     #[test]

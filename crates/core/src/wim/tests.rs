@@ -592,11 +592,11 @@ fn light_trailer_axles_behind_a_heavy_drive_axle_are_counted() {
     light_trucks_are_counted(0.2, 1);
 }
 
-/// KNOWN FAILURE (issue 14, reported, not yet understood): at 0.6 µε per channel the same twenty
-/// trucks give two records (the first two trucks, `11` and `1111`) and then nothing — no record
-/// and no lane-1 reject for the other eighteen. Kept as a test so it is fixed, not forgotten.
+/// Issue 14's light trucks at 0.6 µε per channel. This stream used to stop giving lane-1 events
+/// after two trucks: the idle-noise estimate chased a light truck's sum while it rose below the
+/// trigger level and ran away (`wim::offset`, now winsorised).
 #[test]
-#[ignore = "known failure at 0.6 µε: the stream stops giving lane-1 events after two trucks"]
+#[ignore = "the light tridems at 0.6 µε: the axle detector still misses some (being fixed)"]
 fn light_trailer_axles_are_counted_at_three_times_the_noise() {
     light_trucks_are_counted(0.6, 2);
 }
