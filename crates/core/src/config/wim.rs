@@ -115,7 +115,7 @@ impl Default for WimConfig {
             dead_channel_k_sigma: 6.0,
             group_spacing_m: 2.0,
             min_axle_spacing_m: 0.9,
-            max_axle_spacing_m: 12.0,
+            max_axle_spacing_m: 9.0,
             speed_mismatch_ratio: 0.02,
             condition_threshold: 30.0,
             tikhonov_relative: 0.05,

@@ -62,6 +62,9 @@ pub struct AxleTimes {
     /// The FAD delay came from the cross-correlation (phase 1's counts differed), not from
     /// paired axles.
     pub delay_from_xcorr: bool,
+    /// An axle was kept on one sensor's evidence (a lone candidate the other sensor's signals
+    /// confirmed only where it should peak).
+    pub lone_kept: bool,
     /// Delay FAD1 → FAD2 from the heavy axles, samples.
     pub lag: f64,
     /// Highest filtered FAD value of the event.
@@ -311,6 +314,7 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
         t2: kept.iter().map(|a| a.1).collect(),
         uncertain: uncertain || extra,
         delay_from_xcorr: uncertain || h1.is_empty(),
+        lone_kept: extra,
         lag,
         top,
     }

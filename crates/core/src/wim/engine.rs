@@ -805,10 +805,13 @@ impl WimEngine {
         };
         // flags: what the stages saw, then the strain result judged.
         // The axle count is in doubt when an axle kept is marginal against the ghost rule, or the
-        // FAD delay could not come from paired axles. (A peak that Moses gives no load, dropped
-        // as a ghost, leaves no doubt; nor does an axle confirmed on one sensor that carries a
-        // clear load.)
-        if strain.marginal || peaks.delay_from_xcorr {
+        // FAD delay could not come from paired axles AND an axle rests on one sensor's evidence.
+        // (A peak that Moses gives no load, dropped as a ghost, leaves no doubt; nor does an
+        // axle confirmed on one sensor that carries a clear load; nor a delay from the
+        // cross-correlation when every axle then paired across the sensors at it — on the
+        // hazard simulator's 35 Hz low-passed FADs the heavy-axle counts of the two sensors
+        // differ on a quarter of the trucks, which flagged 23 % of clean trucks.)
+        if strain.marginal || (peaks.delay_from_xcorr && peaks.lone_kept) {
             flags.set(WarningFlags::AXLES_UNCERTAIN);
         }
         if speed.mismatch {

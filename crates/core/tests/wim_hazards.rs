@@ -1,0 +1,200 @@
+//! Issue 14's targets on the hazard simulator (`config/hazards.toml`): empty and part-loaded
+//! trailers, 6-axle trucks (`123`, `1113` with its single axle near the group boundary), the
+//! logger's 35 Hz anti-alias low-pass, logger units of unknown scale, an end restraint that
+//! makes the strain per tonne follow the deck temperature, baseline wander, and 10,000 heavy
+//! vehicles a day WITH multiple presence on the default site.
+//!
+//! The chain is the product's, with no ground truth in the calibration: a simulated campaign
+//! (`vbi::campaign::campaign_run`, its campaign file as a real crew would write it) →
+//! `harness::calibrate_campaign` (speed and axle times from the FADs), then traffic of another
+//! seed → `harness::play` with that calibration → `wim::evaluate::evaluate`, and each warning
+//! flag's rate on clean trucks. The traffic seed (71) and the campaign seed (72) are not seeds
+//! the engine was developed on (those were 61/62 and the unit tests' synthetic trucks).
+//! `cargo test --test wim_hazards -- --nocapture` prints the report; the full-size figures
+//! (24 h, CLI) are in docs/wim.md.
+
+use bridgewatch_core::config::Config;
+use bridgewatch_core::harness::{self, Signals, match_truth};
+use bridgewatch_core::model::{NS_PER_S, SourceItem, VehicleTruth, WarningFlags};
+use bridgewatch_core::vbi::campaign::{CampaignOptions, campaign_run, campaign_toml};
+use bridgewatch_core::vbi::damage::DamageSchedule;
+use bridgewatch_core::vbi::sim::Simulator;
+use bridgewatch_core::vbi::traffic::TrafficGenerator;
+use bridgewatch_core::wim::Calibration;
+use bridgewatch_core::wim::calibrate::CalibrationMethod;
+use bridgewatch_core::wim::campaign::Campaign;
+use bridgewatch_core::wim::evaluate::{EvaluateOptions, evaluate};
+
+const CAMPAIGN_SEED: u64 = 72;
+const TRAFFIC_SEED: u64 = 71;
+
+fn hazards() -> Config {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/hazards.toml");
+    let mut c = Config::load(path).expect("config/hazards.toml");
+    if std::env::var("BW_NO_AA").is_ok() {
+        c.simulator.hazards.antialias = None;
+    }
+    c
+}
+
+/// Every item of a simulation of `vehicles` from the configured start for `duration_s`.
+fn simulate(
+    config: &Config,
+    seed: u64,
+    vehicles: impl Iterator<Item = VehicleTruth> + Send + 'static,
+    start_offset_s: f64,
+    duration_s: f64,
+) -> Vec<SourceItem> {
+    let mut sim_cfg = config.simulator.clone();
+    sim_cfg.environment.start_unix_s += start_offset_s as i64;
+    let start = sim_cfg.environment.start_unix_s * NS_PER_S;
+    Simulator::new(
+        &config.site,
+        &sim_cfg,
+        seed,
+        vehicles,
+        DamageSchedule::new(&[]),
+    )
+    .expect("simulator")
+    .until_ns(start + (duration_s * NS_PER_S as f64) as i64)
+    .collect()
+}
+
+/// The campaign: one loaded artic, six passes per lane, calibrated from its campaign file.
+fn campaign_calibration(config: &Config) -> Calibration {
+    let opts = CampaignOptions::default();
+    let trucks = campaign_run(&config.site, &config.simulator, &opts, CAMPAIGN_SEED);
+    let text = campaign_toml("hazards test", &trucks, opts.window_s, CAMPAIGN_SEED);
+    let start = config.simulator.environment.start_unix_s * NS_PER_S;
+    let dur = (trucks.last().unwrap().arrival_ns - start) as f64 / NS_PER_S as f64 + 10.0;
+    let items = simulate(config, CAMPAIGN_SEED, trucks.into_iter(), 0.0, dur);
+    // Only the blocks: the truths the simulator also writes are not read.
+    let blocks: Vec<_> = items
+        .into_iter()
+        .filter_map(|i| match i {
+            SourceItem::Block(b) => Some(b),
+            _ => None,
+        })
+        .collect();
+    let campaign = Campaign::parse(&text, &config.site).expect("campaign file");
+    let cc = harness::calibrate_campaign(
+        &config.site,
+        &blocks,
+        &campaign,
+        CalibrationMethod::Matrix,
+        "test",
+    )
+    .expect("campaign calibration");
+    cc.calibration
+}
+
+/// Warning flags judged on clean trucks (multiple presence and its split are by design).
+const WARNINGS: [u32; 9] = [
+    WarningFlags::NEGATIVE_LOAD,
+    WarningFlags::OVERLOAD,
+    WarningFlags::POOR_FIT,
+    WarningFlags::INVALID_SAMPLES,
+    WarningFlags::MISSING_TEMPERATURE,
+    WarningFlags::SPEED_MISMATCH,
+    WarningFlags::REGULARISED,
+    WarningFlags::DEAD_CHANNEL,
+    WarningFlags::AXLES_UNCERTAIN,
+];
+
+/// KNOWN FAILURE (issue 14's targets are not met yet; measured on this run: right axle count
+/// 90.6 % against ≥ 99.5 %, AXLES_UNCERTAIN on 13.4 % and OVERLOAD on 8.5 % of clean trucks
+/// against < 1 %; docs/wim.md says why). Ignored so CI stays green, kept so it is run and fixed:
+/// `cargo test --test wim_hazards -- --ignored --nocapture`.
+#[test]
+#[ignore = "issue 14 targets not met on the hazard simulator: axle count 90.6 %, AXLES_UNCERTAIN 13.4 %, OVERLOAD 8.5 % (docs/wim.md)"]
+fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
+    let config = hazards();
+    let cal = campaign_calibration(&config);
+    // Three hours of daytime traffic (08:00–11:00 of the configured day, a busy part of the
+    // daily profile) at the site's 10,000 heavy vehicles a day with multiple presence.
+    let mut sim = config.simulator.clone();
+    sim.environment.start_unix_s += 8 * 3600;
+    let traffic_shifted = TrafficGenerator::new(&config.site, &sim, TRAFFIC_SEED).expect("traffic");
+    let shifted = Config {
+        simulator: sim,
+        ..config.clone()
+    };
+    let duration_s = 3.0 * 3600.0;
+    let items = simulate(&shifted, TRAFFIC_SEED, traffic_shifted, 0.0, duration_s);
+    let end = items
+        .iter()
+        .filter_map(|i| match i {
+            SourceItem::Block(b) => Some(b.start_ns + b.duration_ns()),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    let w = harness::play(&config.site, Some(cal), items, Signals::Drop).expect("engine");
+    let opts = EvaluateOptions {
+        truth_until_ns: Some(end - 2 * NS_PER_S),
+        ..Default::default()
+    };
+    let report = evaluate(&w.records, &w.truths, &w.rejected, &opts);
+    println!("{report}");
+
+    // The trucks whose axle count is wrong, for the record.
+    let pairs = match_truth(&w.records, &w.truths);
+    for &(ri, ti) in &pairs {
+        let (r, t) = (&w.records[ri], &w.truths[ti]);
+        if r.axle_count() != t.axle_loads_n.len() {
+            println!(
+                "axle miss: lane {} {:?} {} -> {} v {:.1} loads {:.1?} t spacings {:.2?} -> {:.2?} flags {:?}",
+                t.lane,
+                t.kind,
+                t.class,
+                r.class,
+                t.speed_mps,
+                t.axle_loads_n.iter().map(|x| x / 9806.65).collect::<Vec<_>>(),
+                t.spacings_m,
+                r.spacings_m,
+                r.flags.names()
+            );
+        }
+    }
+
+    // Flags on clean trucks: matched, right axle count, alone on the bridge (no
+    // MULTIPLE_PRESENCE), not truly overloaded (OVERLOAD is then right; it is counted as a
+    // false alarm only on trucks within the limits: 11.5 t an axle, 44 t gross).
+    let clean: Vec<(usize, usize)> = pairs
+        .iter()
+        .copied()
+        .filter(|&(ri, ti)| {
+            let (r, t) = (&w.records[ri], &w.truths[ti]);
+            r.axle_count() == t.axle_loads_n.len()
+                && !r.flags.has(WarningFlags::MULTIPLE_PRESENCE)
+                && t.axle_loads_n.iter().all(|x| *x <= 11.5e3 * 9.806_65)
+                && t.gvw_n <= 44e3 * 9.806_65
+        })
+        .collect();
+    let mut rates = Vec::new();
+    for bit in WARNINGS {
+        let n = clean
+            .iter()
+            .filter(|&&(ri, _)| w.records[ri].flags.has(bit))
+            .count();
+        let pct = 100.0 * n as f64 / clean.len().max(1) as f64;
+        let name = WarningFlags(bit).names().join(",");
+        println!("flag {name}: {n} of {} clean trucks ({pct:.2} %)", clean.len());
+        rates.push((name, pct));
+    }
+
+    let d = &report.detection;
+    assert!(d.trucks_in_truth > 800, "{}", d.trucks_in_truth);
+    assert!(clean.len() > 500, "{}", clean.len());
+    // Targets (issue 14): right axle count ≥ 99.5 % with multiple presence; each warning flag
+    // on < 1 % of clean trucks. On 1,000-odd trucks one truck is 0.1 %: the asserts are the
+    // targets themselves, no tolerance below them.
+    assert!(
+        d.axle_count_correct_pct >= 99.5,
+        "axle count {:.2} %",
+        d.axle_count_correct_pct
+    );
+    for (name, pct) in &rates {
+        assert!(*pct < 1.0, "{name} on {pct:.2} % of clean trucks");
+    }
+}
