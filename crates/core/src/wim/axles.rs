@@ -8,7 +8,9 @@
 //! vibration-cancelled pair ([`filtered_pair`]: the deck's first mode reaches both gauges in phase
 //! and cancels in their difference) and keeps a light candidate only where that pair confirms it,
 //! paired with the other sensor at the delay the heavy axles fixed; maxima are `signal::peaks`'
-//! qualified maxima thinned to a minimum separation. Axles closer than `group_spacing_m` form a
+//! qualified maxima thinned to a minimum separation. A light candidate that a heavier peak's
+//! shared ring explains ([`ringing_profile`]: a logger's anti-alias low-pass rings after every
+//! sharp FAD peak) is dropped. Axles closer than `group_spacing_m` form a
 //! group; the class code has one digit per group (`113` = single, single, tridem).
 
 use super::Reject;
@@ -156,6 +158,49 @@ pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Axl
     out
 }
 
+/// The band-passed response around the heavy peaks of `f`, each as a fraction of its peak, the
+/// pointwise minimum over them: `r[w + τ]` for τ in −w..=w samples. What every wheel's response
+/// shares — the logger's anti-alias ringing (a 4th-order 35 Hz low-pass leaves a positive lobe
+/// ~30 ms after each sharp FAD peak) — survives the minimum; a neighbouring axle, at a different
+/// distance behind each heavy axle (and behind the last one at none), does not. `None` without
+/// a heavy peak.
+pub fn ringing_profile(f: &[f64], heavy: &[AxlePeak], w: usize) -> Option<Vec<f64>> {
+    if heavy.is_empty() {
+        return None;
+    }
+    let mut r = vec![f64::INFINITY; 2 * w + 1];
+    for h in heavy.iter().filter(|h| h.height > 0.0) {
+        let c = h.pos.round() as isize;
+        for (k, rk) in r.iter_mut().enumerate() {
+            let i = c + k as isize - w as isize;
+            let v = usize::try_from(i)
+                .ok()
+                .and_then(|i| f.get(i))
+                .map_or(0.0, |x| x / h.height);
+            *rk = rk.min(v);
+        }
+    }
+    r.iter().all(|x| x.is_finite()).then_some(r)
+}
+
+/// Whether a light candidate at `pos` (band-passed value `f_at` there) is a heavier peak's
+/// ringing: some heavy peak within `w` samples, higher than it, whose shared response
+/// ([`ringing_profile`]) at that distance is positive and explains the candidate to within a
+/// factor of two (the minimum over peaks is noisy and the ring scales with its own wheel).
+fn is_ringing(pos: f64, f_at: f64, heavy: &[AxlePeak], profile: Option<&[f64]>, w: usize) -> bool {
+    let Some(r) = profile else {
+        return false;
+    };
+    heavy.iter().any(|h| {
+        let d = (pos - h.pos).round();
+        if d.abs() > w as f64 || d == 0.0 || h.height <= f_at {
+            return false;
+        }
+        let lobe = r[(d + w as f64) as usize];
+        lobe > 0.0 && f_at <= 2.0 * lobe * h.height
+    })
+}
+
 /// Lag of `b` behind `a` (samples, sub-sample by a parabola) maximising their correlation within
 /// `lo..=hi`; `None` when the maximum sits on the window's edge or the signals are empty.
 pub fn xcorr_lag(a: &[f64], b: &[f64], lo: usize, hi: usize) -> Option<f64> {
@@ -224,7 +269,13 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
     let g_floor = p.k_sigma * sigma(&g[0][..g_idle]).max(sigma(&g[1][..g_idle]));
     let g_top = g[0].iter().chain(g[1]).copied().fold(0.0, f64::max);
     let g_level = (p.light_ratio * g_top).max(g_floor);
+    // The logger's ringing, measured on this event's heavy peaks over half the FAD delay.
+    let ring_w = (0.5 * lag).round().max(1.0) as usize;
     let candidates = |f: &[f64], gs: &[f64], heavy: &[AxlePeak]| -> Vec<AxlePeak> {
+        let profile = ringing_profile(f, heavy, ring_w);
+        let f_at = |x: f64| f.get(x.round().max(0.0) as usize).copied().unwrap_or(0.0);
+        let ringing =
+            |a: &AxlePeak| is_ringing(a.pos, f_at(a.pos), heavy, profile.as_deref(), ring_w);
         let mut c = qualified_peaks(f, level, min_sep, p.dip);
         if g_ok {
             let at = |x: f64| gs.get(x.round().max(0.0) as usize).copied().unwrap_or(0.0);
@@ -242,6 +293,7 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
             }
             c.sort_by(|a, b| a.pos.total_cmp(&b.pos));
         }
+        c.retain(|a| heavy.iter().any(|h| (h.pos - a.pos).abs() < 0.5) || !ringing(a));
         c
     };
     let (c1, c2) = (candidates(f1, g[0], &h1), candidates(f2, g[1], &h2));
@@ -400,6 +452,38 @@ mod tests {
         assert_eq!(class_code(&groups(&[4.2, 1.35], 2.0)), "12");
         assert_eq!(class_code(&groups(&[1.9, 3.4, 1.35], 2.0)), "22");
         assert_eq!(class_code(&groups(&[], 2.0)), "1");
+    }
+
+    #[test]
+    fn the_shared_ring_of_heavy_peaks_is_told_from_a_light_axle() {
+        // Two heavy unit peaks at 100 and 200, each followed by a ring of 0.15 at +15 samples
+        // (a low-passed logger); behind the first, a real light axle of 0.2 at +27. The profile
+        // (minimum over both peaks) holds the ring at +15 and not the axle at +27 (the second
+        // peak has nothing there): a 0.12 candidate at 215 is the ring, the 0.2 axle at 127 is not.
+        let bump = |i: f64, c: f64, h: f64| h * (-(i - c).powi(2) / 8.0).exp();
+        let f: Vec<f64> = (0..320)
+            .map(|i| {
+                let i = i as f64;
+                bump(i, 100.0, 1.0)
+                    + bump(i, 115.0, 0.15)
+                    + bump(i, 127.0, 0.2)
+                    + bump(i, 200.0, 1.0)
+                    + bump(i, 215.0, 0.15)
+            })
+            .collect();
+        let heavy = [
+            AxlePeak { pos: 100.0, height: 1.0 },
+            AxlePeak { pos: 200.0, height: 1.0 },
+        ];
+        let w = 30;
+        let r = ringing_profile(&f, &heavy, w).unwrap();
+        assert!((r[w + 15] - 0.15).abs() < 0.01, "{}", r[w + 15]);
+        assert!(r[w + 27] < 0.01, "{}", r[w + 27]);
+        assert!(is_ringing(215.0, 0.12, &heavy, Some(&r), w));
+        assert!(!is_ringing(127.0, f[127], &heavy, Some(&r), w));
+        // Beyond the window, or without a profile, nothing is ringing.
+        assert!(!is_ringing(140.0, 0.01, &heavy, Some(&r), w));
+        assert!(!is_ringing(215.0, 0.12, &heavy, None, w));
     }
 
     #[test]
