@@ -513,7 +513,11 @@ mod tests {
         };
         let mut v = validator(&s);
         for (seq, peak) in [(0, 0.1), (1, 0.45), (2, 1.0)] {
-            assert_eq!(v.check(&logger_block(seq, peak), now), Ok(()), "peak {peak}");
+            assert_eq!(
+                v.check(&logger_block(seq, peak), now),
+                Ok(()),
+                "peak {peak}"
+            );
         }
         let mut garbage = logger_block(3, 0.5);
         garbage.channels[5].samples[100] = 2e5;

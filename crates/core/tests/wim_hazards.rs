@@ -149,7 +149,10 @@ fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
                 t.class,
                 r.class,
                 t.speed_mps,
-                t.axle_loads_n.iter().map(|x| x / 9806.65).collect::<Vec<_>>(),
+                t.axle_loads_n
+                    .iter()
+                    .map(|x| x / 9806.65)
+                    .collect::<Vec<_>>(),
                 t.spacings_m,
                 r.spacings_m,
                 r.flags.names()
@@ -179,7 +182,10 @@ fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
             .count();
         let pct = 100.0 * n as f64 / clean.len().max(1) as f64;
         let name = WarningFlags(bit).names().join(",");
-        println!("flag {name}: {n} of {} clean trucks ({pct:.2} %)", clean.len());
+        println!(
+            "flag {name}: {n} of {} clean trucks ({pct:.2} %)",
+            clean.len()
+        );
         rates.push((name, pct));
     }
 

@@ -472,8 +472,14 @@ mod tests {
             })
             .collect();
         let heavy = [
-            AxlePeak { pos: 100.0, height: 1.0 },
-            AxlePeak { pos: 200.0, height: 1.0 },
+            AxlePeak {
+                pos: 100.0,
+                height: 1.0,
+            },
+            AxlePeak {
+                pos: 200.0,
+                height: 1.0,
+            },
         ];
         let w = 30;
         let r = ringing_profile(&f, &heavy, w).unwrap();

@@ -631,9 +631,40 @@ impl WimEngine {
                 let id = self.lanes[k].lane.id;
                 let detail = format!("event longer than {} s", self.cfg.max_event_s);
                 let r = Reject::new(RejectReason::TooLong, detail);
-                vec![self.reject(Some(id), start, end, r)]
+                let out = vec![self.reject(Some(id), start, end, r)];
+                self.relevel(k, start, end);
+                out
             }
             TriggerEvent::None => Vec::new(),
+        }
+    }
+
+    /// offset after a too-long event of lane `k` on `[start, end)`: the zero levels follow the
+    /// gauges only while no lane is active, so in dense traffic with baseline wander a lane's
+    /// sum can stay above the release level for good — every event too long, the levels never
+    /// tracked again (24 h of the hazard simulator: 13,224 `too_long` rejects, 72 % of the trucks
+    /// lost). Each of the lane's channels is re-levelled to the lowest 11-sample mean of the
+    /// event: traffic loads a weighing or FAD gauge one way (sagging), and the bridge empties
+    /// for a moment between two vehicles, so the lowest short mean is the empty bridge's level
+    /// (biased low by about 2.5 σ/√11 of the channel's noise).
+    fn relevel(&mut self, k: usize, start: u64, end: u64) {
+        let chans: Vec<usize> = self.lanes[k]
+            .weigh_idx
+            .iter()
+            .chain(&self.lanes[k].fad_idx)
+            .copied()
+            .collect();
+        for ci in chans {
+            let Some(x) = self.ring.extract(ci, start.max(self.ring.oldest()), end) else {
+                continue;
+            };
+            let x: Vec<f64> = x.into_iter().filter(|v| v.is_finite()).collect();
+            let lowest = crate::signal::filter::moving_average(&x, 11)
+                .ok()
+                .and_then(|m| m.into_iter().reduce(f64::min));
+            if let Some(level) = lowest {
+                self.zero.relevel(ci, level);
+            }
         }
     }
 

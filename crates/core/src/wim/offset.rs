@@ -135,6 +135,16 @@ impl ZeroTracker {
         self.var.get(ci).map_or(f64::NAN, |v| v.sqrt())
     }
 
+    /// Set channel `ci`'s baseline to `x` (finite only): the engine re-levels a lane whose zero
+    /// levels could not follow the gauges' drift because the lane never went idle.
+    pub fn relevel(&mut self, ci: usize, x: f64) {
+        if let Some(b) = self.baseline.get_mut(ci)
+            && x.is_finite()
+        {
+            *b = x;
+        }
+    }
+
     /// Baseline of channel `ci`.
     #[inline]
     pub fn baseline(&self, ci: usize) -> f64 {
