@@ -76,6 +76,8 @@ struct LaneState {
     channels: ChannelHistory,
     /// Last closed event range, for multiple presence across lanes.
     last_event: Option<(u64, u64)>,
+    /// Too-long events in a row (reset by an event that closes).
+    too_long_run: u32,
 }
 
 /// The other lanes an event overlaps, once it is known not to be their echo.
@@ -180,6 +182,7 @@ impl LaneState {
             channels: ChannelHistory::default(),
             resolution: f64::MIN_POSITIVE,
             last_event: None,
+            too_long_run: 0,
         })
     }
 }
@@ -626,13 +629,21 @@ impl WimEngine {
     /// What a trigger's event becomes: weighed, or rejected as too long.
     fn close(&mut self, k: usize, e: TriggerEvent) -> Vec<WimOutput> {
         match e {
-            TriggerEvent::Closed { start, end } => self.process_event(k, start, end),
+            TriggerEvent::Closed { start, end } => {
+                self.lanes[k].too_long_run = 0;
+                self.process_event(k, start, end)
+            }
             TriggerEvent::TooLong { start, end } => {
                 let id = self.lanes[k].lane.id;
                 let detail = format!("event longer than {} s", self.cfg.max_event_s);
                 let r = Reject::new(RejectReason::TooLong, detail);
                 let out = vec![self.reject(Some(id), start, end, r)];
-                self.relevel(k, start, end);
+                // A second too-long event in a row, with no idle moment between: the lane is
+                // stuck above its release level, not merely carrying a long platoon.
+                self.lanes[k].too_long_run += 1;
+                if self.lanes[k].too_long_run >= 2 {
+                    self.relevel(k, start, end);
+                }
                 out
             }
             TriggerEvent::None => Vec::new(),
