@@ -102,11 +102,11 @@ const WARNINGS: [u32; 9] = [
 ];
 
 /// KNOWN FAILURE (issue 14's targets are not met yet; measured on this run: right axle count
-/// 89.6 % against ≥ 99.5 %, AXLES_UNCERTAIN on 10.3 % and OVERLOAD on 8.7 % of clean trucks
+/// 90.3 % against ≥ 99.5 %, AXLES_UNCERTAIN on 10.5 % and OVERLOAD on 8.6 % of clean trucks
 /// against < 1 %; docs/wim.md says why). Ignored so CI stays green, kept so it is run and fixed:
 /// `cargo test --test wim_hazards -- --ignored --nocapture`.
 #[test]
-#[ignore = "issue 14 targets not met on the hazard simulator: axle count 89.6 %, AXLES_UNCERTAIN 10.3 %, OVERLOAD 8.7 % (docs/wim.md)"]
+#[ignore = "issue 14 targets not met on the hazard simulator: axle count 90.3 %, AXLES_UNCERTAIN 10.5 %, OVERLOAD 8.6 % (docs/wim.md)"]
 fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
     let config = hazards();
     let cal = campaign_calibration(&config);
