@@ -11,7 +11,8 @@
 //! flag's rate on clean trucks. The traffic seed (71) and the campaign seed (72) are not seeds
 //! the engine was developed on (those were 61/62 and the unit tests' synthetic trucks).
 //! `cargo test --test wim_hazards -- --nocapture` prints the report; the full-size figures
-//! (24 h, CLI) are in docs/wim.md.
+//! (24 h, CLI) are in docs/wim.md. With `BW_NO_AA=1` the logger's 35 Hz low-pass is switched off
+//! (the comparison column of docs/wim.md: what the low-pass alone costs).
 
 use bridgewatch_core::config::Config;
 use bridgewatch_core::harness::{self, Signals, match_truth};
