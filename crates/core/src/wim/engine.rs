@@ -82,6 +82,8 @@ struct LaneState {
     channels: ChannelHistory,
     /// Last closed event range, for multiple presence across lanes.
     last_event: Option<(u64, u64)>,
+    /// Too-long events in a row (reset by an event that closes).
+    too_long_run: u32,
 }
 
 /// The other lanes an event overlaps, once it is known not to be their echo.
@@ -193,6 +195,7 @@ impl LaneState {
             channels: ChannelHistory::default(),
             resolution: f64::MIN_POSITIVE,
             last_event: None,
+            too_long_run: 0,
         })
     }
 }
@@ -473,7 +476,7 @@ impl WimEngine {
     /// offset after a stale gap: every zero level again from the median of the first `lead`
     /// samples of the block (the idle noise is the sensors' and carries over).
     fn restart_levels(&mut self, block: &Block, lead: usize) {
-        let sat = self.cfg.saturation_strain;
+        let sat = self.cfg.saturation_level;
         let per: Vec<Vec<f64>> = block
             .channels
             .iter()
@@ -643,14 +646,53 @@ impl WimEngine {
     /// What a trigger's event becomes: weighed, or rejected as too long.
     fn close(&mut self, k: usize, e: TriggerEvent) -> Vec<WimOutput> {
         match e {
-            TriggerEvent::Closed { start, end } => self.process_event(k, start, end),
+            TriggerEvent::Closed { start, end } => {
+                self.lanes[k].too_long_run = 0;
+                self.process_event(k, start, end)
+            }
             TriggerEvent::TooLong { start, end } => {
                 let id = self.lanes[k].lane.id;
                 let detail = format!("event longer than {} s", self.cfg.max_event_s);
                 let r = Reject::new(RejectReason::TooLong, detail);
-                vec![self.reject(Some(id), start, end, r)]
+                let out = vec![self.reject(Some(id), start, end, r)];
+                // A second too-long event in a row, with no idle moment between: the lane is
+                // stuck above its release level, not merely carrying a long platoon.
+                self.lanes[k].too_long_run += 1;
+                if self.lanes[k].too_long_run >= 2 {
+                    self.relevel(k, start, end);
+                }
+                out
             }
             TriggerEvent::None => Vec::new(),
+        }
+    }
+
+    /// offset after a too-long event of lane `k` on `[start, end)`: the zero levels follow the
+    /// gauges only while no lane is active, so in dense traffic with baseline wander a lane's
+    /// sum can stay above the release level for good — every event too long, the levels never
+    /// tracked again (24 h of the hazard simulator: 13,224 `too_long` rejects, 72 % of the trucks
+    /// lost). Each of the lane's channels is re-levelled to the lowest 11-sample mean of the
+    /// event: traffic loads a weighing or FAD gauge one way (sagging), and the bridge empties
+    /// for a moment between two vehicles, so the lowest short mean is the empty bridge's level
+    /// (biased low by about 2.5 σ/√11 of the channel's noise).
+    fn relevel(&mut self, k: usize, start: u64, end: u64) {
+        let chans: Vec<usize> = self.lanes[k]
+            .weigh_idx
+            .iter()
+            .chain(&self.lanes[k].fad_idx)
+            .copied()
+            .collect();
+        for ci in chans {
+            let Some(x) = self.ring.extract(ci, start.max(self.ring.oldest()), end) else {
+                continue;
+            };
+            let x: Vec<f64> = x.into_iter().filter(|v| v.is_finite()).collect();
+            let lowest = crate::signal::filter::moving_average(&x, 11)
+                .ok()
+                .and_then(|m| m.into_iter().reduce(f64::min));
+            if let Some(level) = lowest {
+                self.zero.relevel(ci, level);
+            }
         }
     }
 
@@ -864,10 +906,13 @@ impl WimEngine {
         };
         // flags: what the stages saw, then the strain result judged.
         // The axle count is in doubt when an axle kept is marginal against the ghost rule, or the
-        // FAD delay could not come from paired axles. (A peak that Moses gives no load, dropped
-        // as a ghost, leaves no doubt; nor does an axle confirmed on one sensor that carries a
-        // clear load.)
-        if strain.marginal || peaks.delay_from_xcorr {
+        // FAD delay could not come from paired axles AND an axle rests on one sensor's evidence.
+        // (A peak that Moses gives no load, dropped as a ghost, leaves no doubt; nor does an
+        // axle confirmed on one sensor that carries a clear load; nor a delay from the
+        // cross-correlation when every axle then paired across the sensors at it — on the
+        // hazard simulator's 35 Hz low-passed FADs the heavy-axle counts of the two sensors
+        // differ on a quarter of the trucks, which flagged 23 % of clean trucks.)
+        if strain.marginal || (peaks.delay_from_xcorr && peaks.lone_kept) {
             flags.set(WarningFlags::AXLES_UNCERTAIN);
         }
         if speed.mismatch {
