@@ -39,8 +39,8 @@ pub(crate) struct SimulateArgs {
     /// Road surface: an ISO 8608 class A–H, or `smooth` (overrides the site file).
     #[arg(long, value_name = "CLASS")]
     pub road_class: Option<String>,
-    /// Play a calibration run of N known 5-axle trucks (plus one 2-axle), each crossing alone in
-    /// lane 1, instead of random traffic.
+    /// Play a calibration run instead of random traffic: in every lane in turn, N known 5-axle
+    /// trucks (plus one 2-axle), each crossing the bridge alone.
     #[arg(long, value_name = "N", conflicts_with = "campaign")]
     pub calibration: Option<usize>,
     /// Play a calibration campaign instead of random traffic: one known loaded 5-axle truck,
