@@ -27,16 +27,14 @@
 mod common;
 
 use std::collections::HashMap;
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use bridgewatch::daemon::SavedState;
 use bridgewatch::model::VehicleTruth;
 use bridgewatch::store::{Store, VehicleQuery, VehicleRow};
 use bridgewatch::wim::selfcal::{SelfCalibration, SteerParams, is_tracked};
-use common::daemon::free_port;
+use common::daemon::Daemon;
 
 const NS: i64 = 1_000_000_000;
 /// The simulator's default clock origin (2014-01-01T00:00:00Z).
@@ -92,79 +90,18 @@ persistence = 3
     path
 }
 
-struct Daemon {
-    child: Child,
-    port: u16,
-}
-
-impl Daemon {
-    fn start(config: &Path, db: &Path, extra: &[&str]) -> Daemon {
-        let port = free_port();
-        let child = Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
-            .arg("run")
-            .args(["--config", config.to_str().unwrap()])
-            .args(["--db", db.to_str().unwrap()])
-            .args(["--listen", &format!("127.0.0.1:{port}")])
-            .args(["--speed", "max"])
-            .args(extra)
-            .env("RUST_LOG", "info")
-            .env("BRIDGEWATCH_TOKEN", "t0ken")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start bridgewatch run");
-        Daemon { child, port }
-    }
-
-    fn get_text(&self, path: &str) -> Option<String> {
-        let url = format!("http://127.0.0.1:{}{path}", self.port);
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async { reqwest::get(&url).await.ok()?.text().await.ok() })
-    }
-
-    fn get(&self, path: &str) -> Option<serde_json::Value> {
-        serde_json::from_str(&self.get_text(path)?).ok()
-    }
-
-    /// Polls `path` until `f` holds; panics if the daemon exits or `limit` passes.
-    fn wait_for(
-        &mut self,
-        what: &str,
-        path: &str,
-        limit: Duration,
-        f: impl Fn(&serde_json::Value) -> bool,
-    ) -> serde_json::Value {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.get(path)
-                && f(&s)
-            {
-                return s;
-            }
-            if let Ok(Some(st)) = self.child.try_wait() {
-                panic!("the daemon exited ({st}) while waiting for {what}");
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "timed out waiting for {what}: {:?}",
-                self.get(path)
-            );
-            std::thread::sleep(Duration::from_millis(250));
-        }
-    }
-
-    fn stop(mut self, signal: &str) -> (Option<i32>, String) {
-        common::daemon::signal(&self.child, signal);
-        let status = self.child.wait().unwrap();
-        let mut err = String::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            let _ = e.read_to_string(&mut err);
-        }
-        (status.code(), err)
-    }
+/// The daemon on `config` at full speed, with the API token the calibration upload needs.
+fn start(config: &Path, db: &Path, extra: &[&str]) -> Daemon {
+    let mut args = vec![
+        "--config",
+        config.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
+        "--speed",
+        "max",
+    ];
+    args.extend_from_slice(extra);
+    Daemon::spawn(&args, &[("BRIDGEWATCH_TOKEN", "t0ken")])
 }
 
 /// Data time of the last weighed vehicle, s after the simulator's origin.
@@ -285,8 +222,8 @@ fn kill_minus_nine_leaves_the_tracker_consistent_with_the_committed_records() {
     };
     let mut trucks_before = 0;
     for (round, want) in [(0, 60u64), (1, 40)] {
-        let mut d = Daemon::start(&cfg, &db, &[]);
-        d.wait_for("trucks", "/api/v1/status", Duration::from_secs(600), |s| {
+        let mut d = start(&cfg, &db, &[]);
+        d.wait_on("trucks", "/api/v1/status", Duration::from_secs(600), |s| {
             s["ingest"]["vehicles"].as_u64().unwrap_or(0) >= want
         });
         let (code, _) = d.stop("-KILL");
@@ -384,8 +321,8 @@ fn a_slow_drift_of_the_strain_per_tonne_is_followed_by_the_reported_weights() {
     // About 0.16 tracked trucks per lane and second: the reference window is full by ~950 s,
     // and the window holds only drifted trucks ~950 s after the ramp ends.
     let (onset_s, ramp_s) = (1500, 300);
-    let mut d = Daemon::start(&cfg, &db, &["--damage", "global:10%@1500s+300s"]);
-    d.wait_for(
+    let mut d = start(&cfg, &db, &["--damage", "global:10%@1500s+300s"]);
+    d.wait_on(
         "3900 s of data",
         "/api/v1/status",
         Duration::from_secs(1200),
@@ -509,8 +446,8 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
     let off_cfg = site_file(dir.path(), "off.toml", 20_000, "enabled = false");
     let (on_db, off_db) = (dir.path().join("on.db"), dir.path().join("off.db"));
     let damage = ["--damage", "global:30%@900s"];
-    let mut on = Daemon::start(&on_cfg, &on_db, &damage);
-    let mut off = Daemon::start(&off_cfg, &off_db, &damage);
+    let mut on = start(&on_cfg, &on_db, &damage);
+    let mut off = start(&off_cfg, &off_db, &damage);
     let fired = |rule: &'static str| {
         move |v: &serde_json::Value| items(v).iter().any(|x| x["rule"] == rule)
     };
@@ -518,17 +455,17 @@ fn a_stiffness_loss_is_reported_and_the_damage_alarm_fires_as_without_self_calib
     // Lane 1's window full of damaged trucks (25 at ~0.08 tracked trucks per second take
     // ~300 s): 1500 s of data in both runs.
     for d in [&mut on, &mut off] {
-        d.wait_for("1500 s of data", "/api/v1/status", limit, |s| {
+        d.wait_on("1500 s of data", "/api/v1/status", limit, |s| {
             last_vehicle_s(s) >= 1500
         });
     }
-    let off_alarms = off.wait_for(
+    let off_alarms = off.wait_on(
         "the damage alarm without self-calibration",
         "/api/v1/alarms?state=all",
         limit,
         fired("strain_gvw_mean_shift"),
     );
-    let on_alarms = on.wait_for(
+    let on_alarms = on.wait_on(
         "the damage alarm with self-calibration",
         "/api/v1/alarms?state=all",
         limit,
@@ -681,10 +618,10 @@ fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
         max_correction: 0.05,
     };
     let vehicles = |s: &serde_json::Value| s["ingest"]["vehicles"].as_u64().unwrap_or(0);
-    let mut d = Daemon::start(&cfg, &db, &[]);
+    let mut d = start(&cfg, &db, &[]);
     let limit = Duration::from_secs(600);
     // Lane 1 has a reference on calibration 1.
-    d.wait_for(
+    d.wait_on(
         "a reference on lane 1",
         "/api/v1/calibration/selfcal",
         limit,
@@ -721,7 +658,7 @@ fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
     assert!(status == 200 || status == 201, "{status} {up}");
     assert_eq!(up["id"], 2, "{up}");
     let n0 = vehicles(&d.get("/api/v1/status").unwrap());
-    let v = d.wait_for(
+    let v = d.wait_on(
         "the trackers on calibration 2",
         "/api/v1/calibration/selfcal",
         limit,
@@ -732,7 +669,7 @@ fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
         let n = l["trucks_since_reset"].as_u64().unwrap();
         assert!(l["reference_n"].is_null() == (n < 15), "{l}");
     }
-    d.wait_for("40 trucks more", "/api/v1/status", limit, |s| {
+    d.wait_on("40 trucks more", "/api/v1/status", limit, |s| {
         vehicles(s) >= n0 + 40
     });
     let (code, _) = d.stop("-KILL");
@@ -778,8 +715,8 @@ fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
         tracked(&s, 1).len()
     );
     // A restart keeps calibration 2's trackers (the active calibration is the one they follow).
-    let mut d = Daemon::start(&cfg, &db, &[]);
-    d.wait_for("20 trucks", "/api/v1/status", limit, |s| vehicles(s) >= 20);
+    let mut d = start(&cfg, &db, &[]);
+    d.wait_on("20 trucks", "/api/v1/status", limit, |s| vehicles(s) >= 20);
     let (code, _) = d.stop("-KILL");
     assert_eq!(code, None);
     let s = stored(&db);

@@ -52,23 +52,74 @@ impl Daemon {
     /// `bridgewatch run --config config/default.toml --db DB <source…> --listen 127.0.0.1:PORT`,
     /// stderr kept for [`Daemon::stop`].
     pub fn start_with(db: &Path, source: &[&str]) -> Daemon {
+        let mut args = vec!["--config", CONFIG, "--db", db.to_str().unwrap()];
+        args.extend_from_slice(source);
+        Daemon::spawn(&args, &[])
+    }
+
+    /// `bridgewatch run ARGS… --listen 127.0.0.1:PORT` with `envs` set (the caller names the
+    /// config, the database and the source), stderr kept for [`Daemon::stop`].
+    pub fn spawn(args: &[&str], envs: &[(&str, &str)]) -> Daemon {
         let port = free_port();
         let child = Command::new(BIN)
-            .args(["run", "--config", CONFIG])
-            .args(["--db", db.to_str().unwrap()])
-            .args(source)
+            .arg("run")
+            .args(args)
             .args(["--listen", &format!("127.0.0.1:{port}")])
             .env("RUST_LOG", "info")
+            .envs(envs.iter().copied())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
-            .unwrap();
+            .expect("start bridgewatch run");
         Daemon { child, port }
     }
 
     /// `GET /api/v1/status`, `None` while the API does not answer.
     pub fn status(&self) -> Option<serde_json::Value> {
         status(self.port)
+    }
+
+    /// `GET path` as text, `None` while the API does not answer.
+    pub fn get_text(&self, path: &str) -> Option<String> {
+        let url = format!("http://127.0.0.1:{}{path}", self.port);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async { reqwest::get(&url).await.ok()?.text().await.ok() })
+    }
+
+    /// `GET path` as JSON.
+    pub fn get(&self, path: &str) -> Option<serde_json::Value> {
+        serde_json::from_str(&self.get_text(path)?).ok()
+    }
+
+    /// Polls `GET path` until `f` holds and returns that answer; panics if the daemon exits or
+    /// `limit` passes.
+    pub fn wait_on(
+        &mut self,
+        what: &str,
+        path: &str,
+        limit: Duration,
+        f: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.get(path)
+                && f(&s)
+            {
+                return s;
+            }
+            if let Ok(Some(st)) = self.child.try_wait() {
+                panic!("the daemon exited ({st}) while waiting for {what}");
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "timed out waiting for {what}: {:?}",
+                self.get(path)
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 
     /// Polls the status until `f` holds; panics if the daemon exits or `limit` passes.
