@@ -53,7 +53,11 @@ impl BlockLimits {
     /// physical bound of its kind over its `scale_to_si` (so a channel in µε, in logger units of
     /// 1e-4 strain or in strain gets the same physical bound), or — for strain, when the site
     /// gives the logger's full scale `saturation_level` — `full_scales` times that full scale.
-    pub fn bound(&self, channel: &crate::config::Channel, saturation_level: Option<f64>) -> f64 {
+    pub(crate) fn bound(
+        &self,
+        channel: &crate::config::Channel,
+        saturation_level: Option<f64>,
+    ) -> f64 {
         let physical = match channel.kind {
             ChannelKind::Strain => self.max_abs_strain,
             ChannelKind::Acceleration => self.max_abs_acceleration_mps2,

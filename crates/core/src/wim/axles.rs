@@ -164,7 +164,7 @@ pub fn qualified_peaks(x: &[f64], level: f64, min_sep: f64, dip: f64) -> Vec<Axl
 /// ~30 ms after each sharp FAD peak) — survives the minimum; a neighbouring axle, at a different
 /// distance behind each heavy axle (and behind the last one at none), does not. `None` without
 /// a heavy peak.
-pub fn ringing_profile(f: &[f64], heavy: &[AxlePeak], w: usize) -> Option<Vec<f64>> {
+pub(crate) fn ringing_profile(f: &[f64], heavy: &[AxlePeak], w: usize) -> Option<Vec<f64>> {
     if heavy.is_empty() {
         return None;
     }

@@ -24,11 +24,11 @@ use serde::{Deserialize, Serialize};
 
 /// A squared deviation counts at most `(CLIP_K·σ)²` in the noise variance (a Huber-type
 /// winsorised estimate): a response below the trigger level moves σ by at most a few per cent.
-pub const CLIP_K: f64 = 2.5;
+pub(crate) const CLIP_K: f64 = 2.5;
 
 /// E[min(Z², CLIP_K²)] for a standard normal Z, (2Φ(c) − 1) − 2cφ(c) + 2c²(1 − Φ(c)) at
 /// c = 2.5: the clipped mean square of Gaussian noise, divided out so the estimate is unbiased.
-pub const CLIPPED_SECOND_MOMENT: f64 = 0.977_559_983_452_806_9;
+pub(crate) const CLIPPED_SECOND_MOMENT: f64 = 0.977_559_983_452_806_9;
 
 /// One EMA step of a noise variance `var` with deviation `d`: winsorised at `CLIP_K` σ once
 /// there is a σ to clip against (a zero variance — noise-free data — takes `d²` as it comes).
@@ -137,7 +137,7 @@ impl ZeroTracker {
 
     /// Set channel `ci`'s baseline to `x` (finite only): the engine re-levels a lane whose zero
     /// levels could not follow the gauges' drift because the lane never went idle.
-    pub fn relevel(&mut self, ci: usize, x: f64) {
+    pub(crate) fn relevel(&mut self, ci: usize, x: f64) {
         if let Some(b) = self.baseline.get_mut(ci)
             && x.is_finite()
         {
