@@ -596,7 +596,7 @@ fn light_trailer_axles_behind_a_heavy_drive_axle_are_counted() {
 /// after two trucks: the idle-noise estimate chased a light truck's sum while it rose below the
 /// trigger level and ran away (`wim::offset`, now winsorised).
 #[test]
-#[ignore = "the light tridems at 0.6 µε: the axle detector still misses some (being fixed)"]
+#[ignore = "known failure: at 3× the noise, empty tridems (2–2.5 t an axle) stay under the detector's 6 σ floor; 12 of 20 trucks wrong (docs/wim.md, issue 14 item 5)"]
 fn light_trailer_axles_are_counted_at_three_times_the_noise() {
     light_trucks_are_counted(0.6, 2);
 }
