@@ -444,7 +444,8 @@ async fn csv_export_has_units_in_the_header_and_one_row_per_vehicle() {
         lines[0],
         "id,time_ns,time_utc,lane,class,axle_count,speed_mps,speed_kmh,temperature_c,\
          strain_gvw_kn,strain_axle_loads_kn,acc_gvw_kn,acc_axle_loads_kn,spacings_m,\
-         strain_reduced_chi2,free_vibration_hz,flags"
+         strain_reduced_chi2,free_vibration_hz,flags,selfcal_factor,reported_gvw_kn,\
+         reported_axle_loads_kn"
     );
     let cols = lines[0].split(',').count();
     for l in &lines[1..] {
@@ -467,6 +468,8 @@ async fn csv_export_has_units_in_the_header_and_one_row_per_vehicle() {
     assert_eq!(f1[13], "2;3");
     assert_eq!(f1[14], "1.1");
     assert_eq!(f1[16], "");
+    // No self-calibration factor stored: reported = strain.
+    assert_eq!(&f1[17..], ["1", "126", "41;42;43"]);
     // Vehicle 0: overload flag, no acceleration result.
     let f0: Vec<&str> = lines[1].split(',').collect();
     assert_eq!(f0[11], "");
@@ -1972,6 +1975,25 @@ async fn reported_weights_are_the_stored_ones_divided_by_the_selfcal_factor() {
     assert!((rep["gvw_n"].as_f64().unwrap() - gvw / 1.04).abs() < 1e-9);
     for (got, want) in rep["axle_loads_n"].as_array().unwrap().iter().zip(&loads) {
         assert!((got.as_f64().unwrap() - want / 1.04).abs() < 1e-9);
+    }
+    // The CSV export carries the same: the factor, then strain ÷ 1.04 in kN.
+    let csv = get(
+        &f.app,
+        &format!(
+            "/api/v1/vehicles?format=csv&from={}&to={}",
+            r.time_ns,
+            r.time_ns + 1
+        ),
+    )
+    .await;
+    let row: Vec<&str> = csv.text.split("\r\n").nth(1).unwrap().split(',').collect();
+    assert_eq!(row[9].parse::<f64>().unwrap(), gvw / 1000.0);
+    assert_eq!(row[17], "1.04");
+    assert!((row[18].parse::<f64>().unwrap() - gvw / 1.04 / 1000.0).abs() < 1e-9);
+    let csv_loads: Vec<f64> = row[19].split(';').map(|x| x.parse().unwrap()).collect();
+    assert_eq!(csv_loads.len(), loads.len());
+    for (got, want) in csv_loads.iter().zip(&loads) {
+        assert!((got - want / 1.04 / 1000.0).abs() < 1e-9);
     }
     // What the daemon publishes is what the route shows.
     f.live

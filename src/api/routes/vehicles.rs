@@ -121,12 +121,18 @@ pub(crate) struct ReportedWeights {
     pub axle_loads_n: Vec<f64>,
 }
 
+/// The self-calibration factor a vehicle's reported weights are divided by: the stored one, or
+/// 1 when none was stored (self-calibration off, older rows, `replay`).
+fn reported_factor(vehicle: &VehicleRow) -> f64 {
+    vehicle
+        .selfcal_factor
+        .filter(|f| f.is_finite() && *f > 0.0)
+        .unwrap_or(1.0)
+}
+
 impl From<VehicleRow> for VehicleView {
     fn from(vehicle: VehicleRow) -> Self {
-        let f = vehicle
-            .selfcal_factor
-            .filter(|f| f.is_finite() && *f > 0.0)
-            .unwrap_or(1.0);
+        let f = reported_factor(&vehicle);
         let s = &vehicle.record.strain;
         Self {
             axle_count: vehicle.record.axle_count(),
@@ -185,7 +191,7 @@ pub(crate) async fn list(
 /// The CSV header: units in the column names.
 pub(crate) const CSV_HEADER: &str = "id,time_ns,time_utc,lane,class,axle_count,speed_mps,speed_kmh,\
 temperature_c,strain_gvw_kn,strain_axle_loads_kn,acc_gvw_kn,acc_axle_loads_kn,spacings_m,\
-strain_reduced_chi2,free_vibration_hz,flags";
+strain_reduced_chi2,free_vibration_hz,flags,selfcal_factor,reported_gvw_kn,reported_axle_loads_kn";
 
 fn num(out: &mut String, v: f64) {
     if v.is_finite() {
@@ -255,6 +261,13 @@ pub(crate) fn to_csv(items: &[VehicleRow]) -> String {
         num(&mut out, r.free_vibration_hz.unwrap_or(f64::NAN));
         out.push(',');
         out.push_str(&r.flags.names().join("|"));
+        let f = reported_factor(v);
+        out.push(',');
+        num(&mut out, f);
+        out.push(',');
+        num(&mut out, r.strain.gvw_n / f / 1000.0);
+        out.push(',');
+        list_of(&mut out, &r.strain.axle_loads_n, 1e-3 / f);
         out.push_str("\r\n");
     }
     out
