@@ -129,7 +129,7 @@ pub(super) const VEHICLE_COLUMNS: &str = "id, time_ns, lane, speed_mps, spacings
      strain_axle_loads_n, strain_gvw_n, strain_reduced_chi2, strain_condition_number, \
      strain_regularisation, acc_axle_loads_n, acc_gvw_n, acc_reduced_chi2, acc_condition_number, \
      acc_regularisation, free_vibration_hz, flags, truth_id, selfcal_factor";
-const VEHICLE_BINDS: usize = 20;
+const VEHICLE_BINDS: usize = 21;
 
 /// A vehicle as SQLite holds it (JSON arrays as text, flags as an integer).
 #[derive(FromRow)]
@@ -204,14 +204,20 @@ pub(crate) async fn insert_vehicles_in(
     conn: &mut SqliteConnection,
     rows: &[(VehicleRecord, Option<EventSignals>)],
 ) -> Result<InsertCounts, StoreError> {
-    Ok(insert_vehicles_returning(conn, rows).await?.0)
+    Ok(insert_vehicles_returning(conn, rows, &[]).await?.0)
 }
 
-/// As [`insert_vehicles_in`], with the lanes of the rows really inserted.
+/// As [`insert_vehicles_in`], with the lanes of the rows really inserted; `selfcal_factors` by
+/// natural key go into the rows' `selfcal_factor` (a duplicate, not inserted, keeps its own).
 async fn insert_vehicles_returning(
     conn: &mut SqliteConnection,
     rows: &[(VehicleRecord, Option<EventSignals>)],
+    selfcal_factors: &[(u8, i64, f64)],
 ) -> Result<(InsertCounts, Vec<u8>), StoreError> {
+    let mut factor: HashMap<(u8, i64), f64> = HashMap::with_capacity(selfcal_factors.len());
+    for &(lane, time_ns, f) in selfcal_factors {
+        factor.entry((lane, time_ns)).or_insert(f);
+    }
     let mut counts = InsertCounts::default();
     let mut lanes = Vec::new();
     for chunk in rows.chunks(MAX_BINDS / VEHICLE_BINDS) {
@@ -220,7 +226,7 @@ async fn insert_vehicles_returning(
              temperature_c, strain_axle_loads_n, strain_gvw_n, strain_reduced_chi2, \
              strain_condition_number, strain_regularisation, acc_axle_loads_n, acc_gvw_n, \
              acc_reduced_chi2, acc_condition_number, acc_regularisation, free_vibration_hz, \
-             flags, truth_id) ",
+             flags, truth_id, selfcal_factor) ",
         );
         qb.push_values(chunk, |mut b, (r, _)| {
             let acc = r.acceleration.as_ref();
@@ -243,7 +249,8 @@ async fn insert_vehicles_returning(
                 .push_bind(acc.and_then(|a| finite(a.regularisation)))
                 .push_bind(r.free_vibration_hz.and_then(finite))
                 .push_bind(i64::from(r.flags.0))
-                .push_bind(r.truth_id.map(|t| t as i64));
+                .push_bind(r.truth_id.map(|t| t as i64))
+                .push_bind(factor.get(&(r.lane, r.time_ns)).copied().and_then(finite));
         });
         qb.push(" ON CONFLICT DO NOTHING RETURNING id, lane, time_ns");
         let inserted: Vec<(i64, i64, i64)> = qb.build_query_as().fetch_all(&mut *conn).await?;
@@ -392,18 +399,8 @@ impl Store {
     /// Writes vehicles, rejects, truths and (optionally) the ingest checkpoint atomically.
     pub async fn write_batch(&self, batch: IngestBatch<'_>) -> Result<BatchCounts, StoreError> {
         let mut tx = self.write_tx().await?;
-        let (vehicles, inserted_lanes) = insert_vehicles_returning(&mut tx, batch.vehicles).await?;
-        for &(lane, time_ns, factor) in batch.selfcal_factors {
-            sqlx::query(
-                "UPDATE vehicles SET selfcal_factor = ? \
-                 WHERE lane = ? AND time_ns = ? AND selfcal_factor IS NULL",
-            )
-            .bind(finite(factor))
-            .bind(i64::from(lane))
-            .bind(time_ns)
-            .execute(&mut *tx)
-            .await?;
-        }
+        let (vehicles, inserted_lanes) =
+            insert_vehicles_returning(&mut tx, batch.vehicles, batch.selfcal_factors).await?;
         let (rejected, inserted_reasons) =
             insert_rejected_returning(&mut tx, batch.rejected).await?;
         let counts = BatchCounts {
