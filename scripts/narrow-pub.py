@@ -42,9 +42,11 @@ def rs_files(repo, paths):
                     yield os.path.relpath(os.path.join(d, f), repo)
 
 
-def added_since(repo, rev):
-    """Lines added since `rev`, per file: only those are narrowed with `--since=REV`."""
-    out = subprocess.run(["git", "diff", "-U0", rev], cwd=repo, capture_output=True, text=True).stdout
+def added_lines(repo, rev=None, containing=""):
+    """Per file, the numbers of the lines `git diff -U0 [rev]` shows as added (those holding
+    `containing`): the lines to narrow with `--since=REV`, or a previous run's narrowed lines."""
+    cmd = ["git", "diff", "-U0"] + ([rev] if rev else [])
+    out = subprocess.run(cmd, cwd=repo, capture_output=True, text=True).stdout
     added, rel, ln = {}, None, 0
     for line in out.splitlines():
         if line.startswith("+++ "):
@@ -52,7 +54,8 @@ def added_since(repo, rev):
         elif line.startswith("@@"):
             ln = int(re.search(r"\+(\d+)", line).group(1))
         elif line.startswith("+") and rel:
-            added.setdefault(rel, set()).add(ln)
+            if containing in line:
+                added.setdefault(rel, set()).add(ln)
             ln += 1
     return added
 
@@ -78,22 +81,6 @@ def narrow(repo, paths, keep, only=None):
             hit = True
         if hit:
             open(full, "w").write("\n".join(lines))
-    return changed
-
-
-def from_git(repo):
-    """The narrowed lines of a previous run: the `pub(crate)` lines git shows as changed."""
-    out = subprocess.run(["git", "diff", "-U0"], cwd=repo, capture_output=True, text=True).stdout
-    changed, rel, ln = {}, None, 0
-    for line in out.splitlines():
-        if line.startswith("+++ "):
-            rel = line[6:]
-        elif line.startswith("@@"):
-            ln = int(re.search(r"\+(\d+)", line).group(1))
-        elif line.startswith("+") and rel:
-            if "pub(crate) " in line:
-                changed.setdefault(rel, set()).add(ln)
-            ln += 1
     return changed
 
 
@@ -193,9 +180,9 @@ def main():
     repo, paths = sys.argv[1], sys.argv[2:]
     keep = {}
     if paths == ["--resume"]:
-        changed = from_git(repo)
+        changed = added_lines(repo, containing="pub(crate) ")
     elif paths and paths[0].startswith("--since="):
-        changed = narrow(repo, paths[1:], keep, added_since(repo, paths[0][8:]))
+        changed = narrow(repo, paths[1:], keep, added_lines(repo, paths[0][8:]))
     else:
         changed = narrow(repo, paths, keep)
     total = sum(len(v) for v in changed.values())
