@@ -64,6 +64,27 @@ fn backlog(n: usize) -> Vec<VehicleRow> {
         .collect()
 }
 
+/// One shipment of `rows` (vehicles only) for site `id`, marks at the batch's last row.
+fn shipment<'a>(id: &'a str, rows: &'a [VehicleRow], status: &'a EdgeStatus) -> Shipment<'a> {
+    Shipment {
+        site_id: id,
+        edge_instance: "bench",
+        site_name: "bench",
+        vehicles: rows,
+        snapshots: &[],
+        alarms: &[],
+        alarm_events: &[],
+        calibrations: &[],
+        active_calibration: None,
+        marks: ShipMarks {
+            vehicles: BATCH as i64,
+            ..ShipMarks::default()
+        },
+        status,
+        wall_ns: 0,
+    }
+}
+
 fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
     let rows = backlog(BATCH);
     let status = EdgeStatus::default();
@@ -77,23 +98,7 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
             for _ in 0..iters {
                 site += 1;
                 let id = format!("bench-{site}");
-                let s = Shipment {
-                    site_id: &id,
-                    edge_instance: "bench",
-                    site_name: "bench",
-                    vehicles: &rows,
-                    snapshots: &[],
-                    alarms: &[],
-                    alarm_events: &[],
-                    calibrations: &[],
-                    active_calibration: None,
-                    marks: ShipMarks {
-                        vehicles: BATCH as i64,
-                        ..ShipMarks::default()
-                    },
-                    status: &status,
-                    wall_ns: 0,
-                };
+                let s = shipment(&id, &rows, &status);
                 let t0 = Instant::now();
                 let n = rt.block_on(central.ship(&s)).unwrap();
                 total += t0.elapsed();
@@ -103,23 +108,7 @@ fn ingest(c: &mut Criterion, rt: &tokio::runtime::Runtime, central: &Central) {
         })
     });
     let id = "bench-reship".to_string();
-    let s = Shipment {
-        site_id: &id,
-        edge_instance: "bench",
-        site_name: "bench",
-        vehicles: &rows,
-        snapshots: &[],
-        alarms: &[],
-        alarm_events: &[],
-        calibrations: &[],
-        active_calibration: None,
-        marks: ShipMarks {
-            vehicles: BATCH as i64,
-            ..ShipMarks::default()
-        },
-        status: &status,
-        wall_ns: 0,
-    };
+    let s = shipment(&id, &rows, &status);
     assert_eq!(
         rt.block_on(central.ship(&s)).unwrap().vehicles,
         BATCH as u64

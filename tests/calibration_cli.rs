@@ -4,37 +4,15 @@
 //! a CSV of "statically weighed" trucks written from the simulator's truths — the same records
 //! and trucks that `evaluate --recording` scores, so both must agree.
 
+mod common;
+
 use std::fmt::Write as _;
 use std::path::Path;
-use std::process::{Command, Output};
 
 use bridgewatch::ingest::mcap::McapSource;
 use bridgewatch::model::time::rfc3339;
 use bridgewatch::model::{NS_PER_S, SourceItem, VehicleTruth};
-
-fn bw(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run bridgewatch")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "status {:?}\nstdout: {}\nstderr: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
+use common::cli::{bw, ok, p};
 
 /// The recording's truths and its last block's start.
 fn truths(path: &Path) -> (Vec<VehicleTruth>, i64) {

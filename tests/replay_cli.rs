@@ -2,34 +2,12 @@
 //! calibration run, a recording weighed into SQLite, a second replay that adds nothing, and a
 //! truncated recording processed up to the damage with exit code 3 and a message saying where.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
 use bridgewatch::store::{Store, VehicleQuery};
-
-fn bw(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bridgewatch"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run bridgewatch")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "status {:?}\nstdout: {}\nstderr: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
+use common::cli::{bw, ok, p};
 
 async fn counts(db: &Path) -> (i64, usize, usize) {
     let store = Store::open_path(db).await.unwrap();

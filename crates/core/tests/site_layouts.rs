@@ -10,7 +10,7 @@
 
 use bridgewatch_core::config::{Config, FadSource};
 use bridgewatch_core::harness::{self, Signals, match_truth};
-use bridgewatch_core::model::{Block, NS_PER_S, SourceItem, VehicleTruth};
+use bridgewatch_core::model::{Block, NS_PER_S, VehicleTruth};
 use bridgewatch_core::vbi::damage::DamageSchedule;
 use bridgewatch_core::vbi::road::lane_profiles;
 use bridgewatch_core::vbi::sensors::transverse_weight;
@@ -50,15 +50,8 @@ fn simulate(
     )
     .unwrap()
     .until_ns(start + (duration_s * NS_PER_S as f64) as i64);
-    let (mut blocks, mut truths) = (Vec::new(), Vec::new());
-    for item in sim {
-        match item {
-            SourceItem::Block(b) => blocks.push(b),
-            SourceItem::Truth(t) => truths.push(t),
-            SourceItem::Temperature(_) => {}
-        }
-    }
-    (blocks, truths)
+    let rec = harness::record(sim);
+    (rec.blocks, rec.truths)
 }
 
 /// The calibration from `n` simulated calibration trucks per lane (seed `seed`).

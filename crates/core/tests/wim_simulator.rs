@@ -10,9 +10,7 @@
 use bridgewatch_core::config::Config;
 use bridgewatch_core::config::simulator::RoadProfileConfig;
 use bridgewatch_core::harness::{self, Signals, match_truth};
-use bridgewatch_core::model::{
-    Block, NS_PER_S, RejectedEvent, SourceItem, VehicleRecord, VehicleTruth,
-};
+use bridgewatch_core::model::{Block, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth};
 use bridgewatch_core::vbi::damage::DamageSchedule;
 use bridgewatch_core::vbi::road::lane_profiles;
 use bridgewatch_core::vbi::sim::Simulator;
@@ -57,16 +55,8 @@ fn simulate(
     )
     .expect("simulator")
     .until_ns(start + (duration_s * NS_PER_S as f64) as i64);
-    let mut blocks = Vec::new();
-    let mut truths = Vec::new();
-    for item in sim {
-        match item {
-            SourceItem::Block(b) => blocks.push(b),
-            SourceItem::Truth(t) => truths.push(t),
-            SourceItem::Temperature(_) => {}
-        }
-    }
-    (blocks, truths)
+    let rec = harness::record(sim);
+    (rec.blocks, rec.truths)
 }
 
 /// Calibrate the lines from `n` simulated calibration trucks (`vbi::traffic::calibration_run`:
