@@ -44,7 +44,7 @@ pub(crate) struct SimulateArgs {
     #[arg(long, value_name = "N", conflicts_with = "campaign")]
     pub calibration: Option<usize>,
     /// Play a calibration campaign instead of random traffic: one known loaded 5-axle truck,
-    /// `--campaign-passes` times in every lane, 3 min apart, and write the campaign file a real
+    /// `--campaign-passes` times in every lane, `--campaign-gap` apart, and write the campaign file a real
     /// campaign would have (static loads and spacings, each pass's lane and a 60 s window; no
     /// arrival times or speeds) to FILE, for `calibrate --campaign FILE` (docs/calibration.md).
     #[arg(long, value_name = "FILE")]
@@ -52,6 +52,29 @@ pub(crate) struct SimulateArgs {
     /// Passes per lane of `--campaign`.
     #[arg(long, value_name = "N", default_value_t = 6, requires = "campaign")]
     pub campaign_passes: usize,
+    /// Time from the configured start to the campaign's first pass (`6h`: a crew starting at
+    /// 06:00 of a simulation that starts at midnight).
+    #[arg(
+        long,
+        value_name = "DURATION",
+        default_value = "0s",
+        requires = "campaign"
+    )]
+    pub campaign_start: String,
+    /// Time between two passes of `--campaign` (`25min` over a day; default 3 min).
+    #[arg(
+        long,
+        value_name = "DURATION",
+        default_value = "3min",
+        requires = "campaign"
+    )]
+    pub campaign_gap: String,
+    /// Alternate the lanes between passes and play the speeds in a random order (seeded), as a
+    /// truck looping over the bridge all day does: over a day-long campaign neither lane nor
+    /// speed then follows the deck temperature, so the strain factor's temperature and speed
+    /// terms can be fitted (docs/calibration.md). Default: each lane's passes in turn.
+    #[arg(long, requires = "campaign")]
+    pub campaign_alternate: bool,
     /// Only one vehicle on the bridge at a time (for accuracy tests).
     #[arg(long)]
     pub single_presence: bool,
@@ -139,9 +162,23 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &args.campaign,
     ) {
         (_, Some(path)) => {
+            let gap_s = super::parse_duration_s(&args.campaign_gap)
+                .map_err(|e| anyhow::anyhow!("--campaign-gap: {e}"))?;
+            let start_after_s = super::parse_duration_s(&args.campaign_start)
+                .map_err(|e| anyhow::anyhow!("--campaign-start: {e}"))?;
+            let defaults = crate::vbi::campaign::CampaignOptions::default();
+            // Windows are at most 60 s and shorter than the gap, so a lane's windows never overlap.
+            anyhow::ensure!(
+                gap_s > 2.0,
+                "--campaign-gap: {} is too short (passes must be more than 2 s apart)",
+                args.campaign_gap
+            );
             let opts = crate::vbi::campaign::CampaignOptions {
                 passes_per_lane: args.campaign_passes.max(1),
-                ..Default::default()
+                gap_s,
+                window_s: defaults.window_s.min(0.5 * gap_s),
+                start_after_s,
+                alternate_lanes: args.campaign_alternate,
             };
             let trucks = crate::vbi::campaign::campaign_run(site, simulator, &opts, args.seed);
             let text = crate::vbi::campaign::campaign_toml(

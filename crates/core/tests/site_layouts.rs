@@ -286,6 +286,7 @@ fn a_campaign_without_ground_truth_fits_the_same_transverse_factors() {
         passes_per_lane: 6,
         gap_s: 20.0,
         window_s: 10.0,
+        ..CampaignOptions::default()
     };
     let passes = campaign_run(&c.site, &c.simulator, &opts, 13);
     let start = c.simulator.environment.start_unix_s * NS_PER_S;

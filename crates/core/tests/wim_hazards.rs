@@ -5,14 +5,17 @@
 //! vehicles a day WITH multiple presence on the default site.
 //!
 //! The chain is the product's, with no ground truth in the calibration: a simulated campaign
-//! (`vbi::campaign::campaign_run`, its campaign file as a real crew would write it) →
-//! `harness::calibrate_campaign` (speed and axle times from the FADs), then traffic of another
+//! over the day (`vbi::campaign::campaign_run`: one loaded artic looping over the bridge from
+//! 06:00 to 16:00, lanes alternating, speeds in a random order, its campaign file as a real crew
+//! would write it) → `harness::calibrate_campaign` (speed and axle times from the FADs; the
+//! strain factor's temperature and speed terms fitted over the passes), then traffic of another
 //! seed → `harness::play` with that calibration → `wim::evaluate::evaluate`, and each warning
 //! flag's rate on clean trucks. The traffic seed (71) and the campaign seed (72) are not seeds
 //! the engine was developed on (those were 61/62 and the unit tests' synthetic trucks).
-//! `cargo test --test wim_hazards -- --nocapture` prints the report; the full-size figures
-//! (24 h, CLI) are in docs/wim.md. With `BW_NO_AA=1` the logger's 35 Hz low-pass is switched off
-//! (the comparison column of docs/wim.md: what the low-pass alone costs).
+//! `cargo test --test wim_hazards -- --include-ignored --nocapture` prints the report (the
+//! two tests share one run); the full-size figures (24 h, CLI) are in docs/wim.md. With
+//! `BW_NO_AA=1` the logger's 35 Hz low-pass is switched off (the comparison column of
+//! docs/wim.md: what the low-pass alone costs).
 
 use bridgewatch_core::config::Config;
 use bridgewatch_core::harness::{self, Signals, match_truth};
@@ -24,7 +27,8 @@ use bridgewatch_core::vbi::traffic::TrafficGenerator;
 use bridgewatch_core::wim::Calibration;
 use bridgewatch_core::wim::calibrate::CalibrationMethod;
 use bridgewatch_core::wim::campaign::Campaign;
-use bridgewatch_core::wim::evaluate::{EvaluateOptions, evaluate};
+use bridgewatch_core::wim::evaluate::{EvaluateOptions, EvaluationReport, evaluate};
+use std::sync::OnceLock;
 
 const CAMPAIGN_SEED: u64 = 72;
 const TRAFFIC_SEED: u64 = 71;
@@ -61,9 +65,19 @@ fn simulate(
     .collect()
 }
 
-/// The campaign: one loaded artic, six passes per lane, calibrated from its campaign file.
+/// The campaign: one loaded artic, twelve passes per lane from 06:00 to 16:00 (every 25 min,
+/// lanes alternating, speeds in a random order), calibrated from its campaign file. A crew
+/// calibrates over the day so that the factor's temperature term can be fitted (issue 14:
+/// the strain per tonne of a short slab drifts 15–30 % from morning to afternoon); the
+/// traffic below (08:00–11:00) lies inside the campaign's temperature range.
 fn campaign_calibration(config: &Config) -> Calibration {
-    let opts = CampaignOptions::default();
+    let opts = CampaignOptions {
+        passes_per_lane: 12,
+        gap_s: 1500.0,
+        window_s: 60.0,
+        start_after_s: 6.0 * 3600.0,
+        alternate_lanes: true,
+    };
     let trucks = campaign_run(&config.site, &config.simulator, &opts, CAMPAIGN_SEED);
     let text = campaign_toml("hazards test", &trucks, opts.window_s, CAMPAIGN_SEED);
     let start = config.simulator.environment.start_unix_s * NS_PER_S;
@@ -102,97 +116,117 @@ const WARNINGS: [u32; 9] = [
     WarningFlags::AXLES_UNCERTAIN,
 ];
 
+/// One run of the chain, shared by the tests of this file: the records, the evaluation and the
+/// clean trucks' flag rates.
+struct Run {
+    report: EvaluationReport,
+    clean: usize,
+    rates: Vec<(String, f64)>,
+}
+
+fn run() -> &'static Run {
+    static RUN: OnceLock<Run> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let config = hazards();
+        let cal = campaign_calibration(&config);
+        // Three hours of daytime traffic (08:00–11:00 of the configured day, a busy part of the
+        // daily profile) at the site's 10,000 heavy vehicles a day with multiple presence.
+        let mut sim = config.simulator.clone();
+        sim.environment.start_unix_s += 8 * 3600;
+        let traffic_shifted =
+            TrafficGenerator::new(&config.site, &sim, TRAFFIC_SEED).expect("traffic");
+        let shifted = Config {
+            simulator: sim,
+            ..config.clone()
+        };
+        let duration_s = 3.0 * 3600.0;
+        let items = simulate(&shifted, TRAFFIC_SEED, traffic_shifted, 0.0, duration_s);
+        let end = items
+            .iter()
+            .filter_map(|i| match i {
+                SourceItem::Block(b) => Some(b.start_ns + b.duration_ns()),
+                _ => None,
+            })
+            .max()
+            .unwrap();
+        let w = harness::play(&config.site, Some(cal), items, Signals::Drop).expect("engine");
+        let opts = EvaluateOptions {
+            truth_until_ns: Some(end - 2 * NS_PER_S),
+            ..Default::default()
+        };
+        let report = evaluate(&w.records, &w.truths, &w.rejected, &opts);
+        println!("{report}");
+
+        // The trucks whose axle count is wrong, for the record.
+        let pairs = match_truth(&w.records, &w.truths);
+        for &(ri, ti) in &pairs {
+            let (r, t) = (&w.records[ri], &w.truths[ti]);
+            if r.axle_count() != t.axle_loads_n.len() {
+                println!(
+                    "axle miss: lane {} {:?} {} -> {} v {:.1} loads {:.1?} t spacings {:.2?} -> {:.2?} flags {:?}",
+                    t.lane,
+                    t.kind,
+                    t.class,
+                    r.class,
+                    t.speed_mps,
+                    t.axle_loads_n
+                        .iter()
+                        .map(|x| x / 9806.65)
+                        .collect::<Vec<_>>(),
+                    t.spacings_m,
+                    r.spacings_m,
+                    r.flags.names()
+                );
+            }
+        }
+
+        // Flags on clean trucks: matched, right axle count, alone on the bridge (no
+        // MULTIPLE_PRESENCE), not truly overloaded (OVERLOAD is then right; it is counted as a
+        // false alarm only on trucks within the limits: 11.5 t an axle, 44 t gross).
+        let clean: Vec<(usize, usize)> = pairs
+            .iter()
+            .copied()
+            .filter(|&(ri, ti)| {
+                let (r, t) = (&w.records[ri], &w.truths[ti]);
+                r.axle_count() == t.axle_loads_n.len()
+                    && !r.flags.has(WarningFlags::MULTIPLE_PRESENCE)
+                    && t.axle_loads_n.iter().all(|x| *x <= 11.5e3 * 9.806_65)
+                    && t.gvw_n <= 44e3 * 9.806_65
+            })
+            .collect();
+        let mut rates = Vec::new();
+        for bit in WARNINGS {
+            let n = clean
+                .iter()
+                .filter(|&&(ri, _)| w.records[ri].flags.has(bit))
+                .count();
+            let pct = 100.0 * n as f64 / clean.len().max(1) as f64;
+            let name = WarningFlags(bit).names().join(",");
+            println!(
+                "flag {name}: {n} of {} clean trucks ({pct:.2} %)",
+                clean.len()
+            );
+            rates.push((name, pct));
+        }
+        Run {
+            report,
+            clean: clean.len(),
+            rates,
+        }
+    })
+}
+
 /// KNOWN FAILURE (issue 14's targets are not met yet; measured on this run: right axle count
-/// 90.3 % against ≥ 99.5 %, AXLES_UNCERTAIN on 10.5 % and OVERLOAD on 8.6 % of clean trucks
-/// against < 1 %; docs/wim.md says why). Ignored so CI stays green, kept so it is run and fixed:
+/// 91.97 % against ≥ 99.5 %, AXLES_UNCERTAIN on 10.42 % of clean trucks against < 1 %;
+/// docs/wim.md says why). Ignored so CI stays green, kept so it is run and fixed:
 /// `cargo test --test wim_hazards -- --ignored --nocapture`.
 #[test]
-#[ignore = "issue 14 targets not met on the hazard simulator: axle count 90.3 %, AXLES_UNCERTAIN 10.5 %, OVERLOAD 8.6 % (docs/wim.md)"]
+#[ignore = "issue 14 targets not met on the hazard simulator: axle count 91.97 %, AXLES_UNCERTAIN 10.42 % (docs/wim.md)"]
 fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
-    let config = hazards();
-    let cal = campaign_calibration(&config);
-    // Three hours of daytime traffic (08:00–11:00 of the configured day, a busy part of the
-    // daily profile) at the site's 10,000 heavy vehicles a day with multiple presence.
-    let mut sim = config.simulator.clone();
-    sim.environment.start_unix_s += 8 * 3600;
-    let traffic_shifted = TrafficGenerator::new(&config.site, &sim, TRAFFIC_SEED).expect("traffic");
-    let shifted = Config {
-        simulator: sim,
-        ..config.clone()
-    };
-    let duration_s = 3.0 * 3600.0;
-    let items = simulate(&shifted, TRAFFIC_SEED, traffic_shifted, 0.0, duration_s);
-    let end = items
-        .iter()
-        .filter_map(|i| match i {
-            SourceItem::Block(b) => Some(b.start_ns + b.duration_ns()),
-            _ => None,
-        })
-        .max()
-        .unwrap();
-    let w = harness::play(&config.site, Some(cal), items, Signals::Drop).expect("engine");
-    let opts = EvaluateOptions {
-        truth_until_ns: Some(end - 2 * NS_PER_S),
-        ..Default::default()
-    };
-    let report = evaluate(&w.records, &w.truths, &w.rejected, &opts);
-    println!("{report}");
-
-    // The trucks whose axle count is wrong, for the record.
-    let pairs = match_truth(&w.records, &w.truths);
-    for &(ri, ti) in &pairs {
-        let (r, t) = (&w.records[ri], &w.truths[ti]);
-        if r.axle_count() != t.axle_loads_n.len() {
-            println!(
-                "axle miss: lane {} {:?} {} -> {} v {:.1} loads {:.1?} t spacings {:.2?} -> {:.2?} flags {:?}",
-                t.lane,
-                t.kind,
-                t.class,
-                r.class,
-                t.speed_mps,
-                t.axle_loads_n
-                    .iter()
-                    .map(|x| x / 9806.65)
-                    .collect::<Vec<_>>(),
-                t.spacings_m,
-                r.spacings_m,
-                r.flags.names()
-            );
-        }
-    }
-
-    // Flags on clean trucks: matched, right axle count, alone on the bridge (no
-    // MULTIPLE_PRESENCE), not truly overloaded (OVERLOAD is then right; it is counted as a
-    // false alarm only on trucks within the limits: 11.5 t an axle, 44 t gross).
-    let clean: Vec<(usize, usize)> = pairs
-        .iter()
-        .copied()
-        .filter(|&(ri, ti)| {
-            let (r, t) = (&w.records[ri], &w.truths[ti]);
-            r.axle_count() == t.axle_loads_n.len()
-                && !r.flags.has(WarningFlags::MULTIPLE_PRESENCE)
-                && t.axle_loads_n.iter().all(|x| *x <= 11.5e3 * 9.806_65)
-                && t.gvw_n <= 44e3 * 9.806_65
-        })
-        .collect();
-    let mut rates = Vec::new();
-    for bit in WARNINGS {
-        let n = clean
-            .iter()
-            .filter(|&&(ri, _)| w.records[ri].flags.has(bit))
-            .count();
-        let pct = 100.0 * n as f64 / clean.len().max(1) as f64;
-        let name = WarningFlags(bit).names().join(",");
-        println!(
-            "flag {name}: {n} of {} clean trucks ({pct:.2} %)",
-            clean.len()
-        );
-        rates.push((name, pct));
-    }
-
-    let d = &report.detection;
+    let r = run();
+    let d = &r.report.detection;
     assert!(d.trucks_in_truth > 800, "{}", d.trucks_in_truth);
-    assert!(clean.len() > 500, "{}", clean.len());
+    assert!(r.clean > 500, "{}", r.clean);
     // Targets (issue 14): right axle count ≥ 99.5 % with multiple presence; each warning flag
     // on < 1 % of clean trucks. On 1,000-odd trucks one truck is 0.1 %: the asserts are the
     // targets themselves, no tolerance below them.
@@ -201,7 +235,30 @@ fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
         "axle count {:.2} %",
         d.axle_count_correct_pct
     );
-    for (name, pct) in &rates {
+    for (name, pct) in &r.rates {
         assert!(*pct < 1.0, "{name} on {pct:.2} % of clean trucks");
     }
+}
+
+/// KNOWN FAILURE: the strain gross weight reaches B+(7) (mean −0.87 %, std 2.82 %, δmin 5.89 %)
+/// against issue 14's A(5). Alone on the bridge the trucks are weighed at −1.4 ± 1.9 %; with
+/// another lane busy at +1.4 ± 5.4 % (the engine does not take the other lane's vehicle out of
+/// a lane's weighing sum; docs/wim.md).
+#[test]
+#[ignore = "issue 14 target not met on the hazard simulator: strain GVW B+(7), target A(5) (docs/wim.md)"]
+fn hazard_traffic_weighs_gross_weight_at_class_a5() {
+    let gw = run()
+        .report
+        .strain
+        .gross_weight
+        .as_ref()
+        .expect("gross weight evaluated");
+    // COST 323 class A(5) for the gross weight: δmin ≤ 5 % at the sample's π0 (the class
+    // table's own bound; no tolerance below it).
+    assert!(
+        gw.delta_min_pct <= 5.0,
+        "strain GVW δmin {:.2} % (class {})",
+        gw.delta_min_pct,
+        gw.class.as_deref().unwrap_or("E")
+    );
 }

@@ -27,6 +27,15 @@ pub struct CampaignOptions {
     /// Width of each pass's window in the description, s (less than `gap_s`, so windows of one
     /// lane do not overlap).
     pub window_s: f64,
+    /// Time from the simulation start to the first pass, s (besides the approach lead time): a
+    /// crew that starts at 06:00 of a simulation that starts at midnight has 21,600.
+    pub start_after_s: f64,
+    /// Passes alternate between the lanes (lane 1, lane 2, lane 1, …, as a truck looping over
+    /// the bridge does) and the speeds are played in a seeded random order, so that over a
+    /// campaign spread across the day neither the lane nor the speed follows the time of day
+    /// (and with it the deck temperature): the speed and temperature terms of the strain
+    /// factor can be told apart. `false`: every lane's passes in turn, speeds increasing.
+    pub alternate_lanes: bool,
 }
 
 impl Default for CampaignOptions {
@@ -35,14 +44,18 @@ impl Default for CampaignOptions {
             passes_per_lane: 6,
             gap_s: 180.0,
             window_s: 60.0,
+            start_after_s: 0.0,
+            alternate_lanes: false,
         }
     }
 }
 
 /// One loaded 5-axle `113` truck (drawn once from the class model's loaded component), played
-/// `passes_per_lane` times in every lane in turn (first lane first), speeds spread evenly over
-/// the traffic's mean ± 2σ (within its range) in each lane, arrivals `gap_s` apart from the
-/// simulation start plus the approach lead time.
+/// `passes_per_lane` times in every lane, speeds spread evenly over the traffic's mean ± 2σ
+/// (within its range) in each lane, arrivals `gap_s` apart from the simulation start plus
+/// `start_after_s` plus the approach lead time. By default every lane's passes come in turn
+/// (first lane first) at increasing speeds; with `alternate_lanes` the lanes alternate and each
+/// lane's speeds come in a random order drawn from `seed`.
 pub fn campaign_run(
     site: &Site,
     sim: &SimulatorConfig,
@@ -57,11 +70,29 @@ pub fn campaign_run(
     let lo = (t.speed_mean_mps - 2.0 * t.speed_std_mps).max(t.speed_range_mps[0]);
     let hi = (t.speed_mean_mps + 2.0 * t.speed_std_mps).min(t.speed_range_mps[1]);
     let lead_s = sim.road.approach_m / t.speed_range_mps[0].max(0.1);
-    let start_s = sim.environment.start_unix_s as f64 + lead_s + 1.0;
+    let start_s = sim.environment.start_unix_s as f64 + opts.start_after_s + lead_s + 1.0;
     let n = opts.passes_per_lane;
+    let nl = lanes.len().max(1);
+    // Each lane's speed order: increasing, or a Fisher–Yates shuffle of it per lane.
+    let orders: Vec<Vec<usize>> = (0..nl)
+        .map(|_| {
+            let mut o: Vec<usize> = (0..n).collect();
+            if opts.alternate_lanes {
+                for j in (1..o.len()).rev() {
+                    o.swap(j, rng.random_range(0..=j));
+                }
+            }
+            o
+        })
+        .collect();
     let mut out = Vec::with_capacity(n * lanes.len());
-    for (i, lane) in (0..n * lanes.len()).map(|i| (i, lanes[i / n.max(1)])) {
-        let k = i % n.max(1);
+    for i in 0..n * lanes.len() {
+        let (li, k) = if opts.alternate_lanes {
+            (i % nl, orders[i % nl][i / nl])
+        } else {
+            (i / n.max(1), i % n.max(1))
+        };
+        let lane = lanes[li];
         let speed = if n > 1 {
             lo + (hi - lo) * k as f64 / (n - 1) as f64
         } else {
@@ -259,5 +290,65 @@ mod tests {
             );
             assert_eq!(keys(&doc["campaign"]), ["name"]);
         }
+    }
+
+    /// A campaign over the day: the first pass `start_after_s` after the configured start plus
+    /// the approach lead (the slowest speed over the approach, + 1 s, as above), passes
+    /// `gap_s` apart with the lanes alternating, and each lane's speeds the same evenly spread
+    /// set as in order (a permutation of it), not in increasing order for every seed; the
+    /// truck and its loads are the ones the default order draws (the shuffle draws after them).
+    #[test]
+    fn a_day_long_campaign_alternates_lanes_and_shuffles_speeds() {
+        let site = Site::default_site();
+        let sim = crate::config::Config::default_config().simulator;
+        let t = &sim.traffic;
+        let lead_s = sim.road.approach_m / t.speed_range_mps[0];
+        let day = CampaignOptions {
+            passes_per_lane: 12,
+            gap_s: 1500.0,
+            window_s: 60.0,
+            start_after_s: 6.0 * 3600.0,
+            alternate_lanes: true,
+        };
+        let mut shuffled = 0;
+        for seed in [1u64, 2, 3, 4] {
+            let run = campaign_run(&site, &sim, &day, seed);
+            let plain = campaign_run(&site, &sim, &CampaignOptions::default(), seed);
+            assert_eq!(run.len(), 24);
+            let first_s = (run[0].arrival_ns as f64) / 1e9 - sim.environment.start_unix_s as f64;
+            assert!(
+                (first_s - (21_600.0 + lead_s + 1.0)).abs() < 1e-6,
+                "{first_s}"
+            );
+            for (i, v) in run.iter().enumerate() {
+                assert_eq!(v.lane, [1, 2][i % 2]);
+                assert_eq!(v.axle_loads_n, plain[0].axle_loads_n);
+                let d = (v.arrival_ns - run[0].arrival_ns) as f64 / 1e9;
+                assert!((d - 1500.0 * i as f64).abs() < 1e-6);
+            }
+            for lane in [1u8, 2] {
+                let got: Vec<f64> = run
+                    .iter()
+                    .filter(|v| v.lane == lane)
+                    .map(|v| v.speed_mps)
+                    .collect();
+                let mut sorted = got.clone();
+                sorted.sort_by(f64::total_cmp);
+                // The default campaign's speeds for this lane (six passes) are every other one of
+                // twelve evenly spread: compare with the evenly spread set directly.
+                let (lo, hi) = (sorted[0], sorted[11]);
+                for (k, s) in sorted.iter().enumerate() {
+                    assert!((s - (lo + (hi - lo) * k as f64 / 11.0)).abs() < 1e-9);
+                }
+                let lo_expected =
+                    (t.speed_mean_mps - 2.0 * t.speed_std_mps).max(t.speed_range_mps[0]);
+                assert!((lo - lo_expected).abs() < 1e-9);
+                if got != sorted {
+                    shuffled += 1;
+                }
+            }
+        }
+        // 8 lane orders of 12 speeds: the chance that one shuffle comes out sorted is 1/12!.
+        assert_eq!(shuffled, 8);
     }
 }
