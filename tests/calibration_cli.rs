@@ -191,3 +191,71 @@ fn a_campaign_calibrates_and_a_reference_csv_scores_like_the_ground_truth() {
     assert!(d("mean_pct") < 0.01 && d("std_pct") < 0.01, "{g} vs {tg}");
     assert!(e["gross_weight"]["class"].is_string(), "{out}");
 }
+
+#[test]
+fn a_campaign_over_the_day_alternates_lanes_and_a_too_short_gap_is_refused() {
+    // Four passes per lane, 20 s apart, the first 30 s after the configured start, lanes
+    // alternating: the campaign file's passes name lanes 1, 2, 1, 2, … and each window is
+    // 10 s (half the gap) of whole seconds, the first one after the 30 s offset.
+    let dir = tempfile::tempdir().unwrap();
+    let (campaign, rec) = (dir.path().join("day.toml"), dir.path().join("day.mcap"));
+    ok(&bw(&[
+        "simulate",
+        "--campaign",
+        p(&campaign),
+        "--campaign-passes",
+        "4",
+        "--campaign-start",
+        "30s",
+        "--campaign-gap",
+        "20s",
+        "--campaign-alternate",
+        "--seed",
+        "5",
+        "--out",
+        p(&rec),
+    ]));
+    // The passes' keys, read line by line (the file's format: docs/calibration.md).
+    let text = std::fs::read_to_string(&campaign).unwrap();
+    let value = |key: &str| -> Vec<String> {
+        text.lines()
+            .filter_map(|l| l.strip_prefix(key))
+            .map(|v| v.trim_start_matches(" = ").trim_matches('"').to_string())
+            .collect()
+    };
+    let (lanes, froms, tos) = (value("lane"), value("from"), value("to"));
+    assert_eq!(lanes.len(), 8, "{text}");
+    let config = bridgewatch::config::Config::default_config();
+    let start_ns = config.simulator.environment.start_unix_s * NS_PER_S;
+    let (_, last_block) = truths(&rec);
+    for i in 0..8 {
+        assert_eq!(lanes[i], ["1", "2"][i % 2], "pass {i}");
+        let from = bridgewatch::model::time::parse_rfc3339(&froms[i]).unwrap();
+        let to = bridgewatch::model::time::parse_rfc3339(&tos[i]).unwrap();
+        assert_eq!(to - from, 10 * NS_PER_S);
+        assert!(
+            from >= start_ns + 30 * NS_PER_S,
+            "pass {i} window before the offset"
+        );
+        assert!(
+            to <= last_block + 10 * NS_PER_S,
+            "pass {i} window after the recording"
+        );
+    }
+    // A gap too short for a window is refused by name.
+    let bad = bw(&[
+        "simulate",
+        "--campaign",
+        p(&campaign),
+        "--campaign-gap",
+        "1s",
+        "--out",
+        p(&rec),
+    ]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--campaign-gap") && err.contains("too short"),
+        "{err}"
+    );
+}
