@@ -972,6 +972,7 @@ fn calibration(site: &Site) -> Calibration {
                 acceleration_bands: Vec::new(),
                 factor: None,
                 transverse: Vec::new(),
+                cross_talk: Vec::new(),
             })
             .collect(),
     }

@@ -306,6 +306,100 @@ fn a_campaign_without_ground_truth_fits_the_same_transverse_factors() {
     assert_closed_form_factors(&c, &got.calibration);
 }
 
+/// Side-by-side pairs of calibration-run trucks (seed `seed`): lane 2's truck arrives 0.15 s
+/// after lane 1's, so both are on the 6 m deck together; pairs 8 s apart.
+fn side_by_side(c: &Config, n_per_lane: usize, seed: u64) -> (Vec<Block>, Vec<VehicleTruth>) {
+    let trucks = calibration_run(&c.site, &c.simulator, n_per_lane, seed);
+    let (l1, l2): (Vec<VehicleTruth>, Vec<VehicleTruth>) =
+        trucks.into_iter().partition(|t| t.lane == 1);
+    let mut paired = Vec::new();
+    let start = c.simulator.environment.start_unix_s * NS_PER_S + 10 * NS_PER_S;
+    for (k, (mut a, mut b)) in l1.into_iter().zip(l2).enumerate() {
+        a.arrival_ns = start + k as i64 * 8 * NS_PER_S;
+        b.arrival_ns = a.arrival_ns + NS_PER_S * 15 / 100;
+        paired.push(a);
+        paired.push(b);
+    }
+    let n = paired.len();
+    let dur = (paired[n - 1].arrival_ns - start) as f64 / NS_PER_S as f64 + 20.0;
+    simulate(c, seed, paired.into_iter(), dur)
+}
+
+#[test]
+fn the_default_sites_cross_talk_is_calibrated_and_taken_out_of_side_by_side_trucks() {
+    // The default site: each lane weighs with its own six mid-span gauges, but on a slab each
+    // gauge also reads the other lane's truck. In the simulator gauge c reads a truck in lane j
+    // as lane j's beam strain × η(y_c − y_j) (vbi::sensors::transverse_weight), so the ratio of
+    // lane k's sum to lane j's for a lane-j truck alone is Σ_{c∈k} η(y_c − y_j) / Σ_{c∈j}
+    // η(y_c − y_j), a closed form the calibration never sees: fitted from the passes' raw
+    // samples (noise, drift, dynamics), within 0.005 of it.
+    let c = load(bridgewatch_core::config::DEFAULT_SITE_TOML);
+    let cal = calibrated(&c, 6, 7);
+    let eta_sum = |lane: u8, truck_lane_y: f64| -> f64 {
+        c.site
+            .lane(lane)
+            .unwrap()
+            .weighing_channels
+            .iter()
+            .map(|id| {
+                transverse_weight(
+                    c.site.channel(*id).unwrap().y_m,
+                    truck_lane_y,
+                    c.site.bridge.width_m,
+                    c.simulator.sensors.transverse_spread_m,
+                )
+            })
+            .sum()
+    };
+    for lane in &c.site.lanes {
+        let fitted = &cal.lane(lane.id).unwrap().cross_talk;
+        assert_eq!(fitted.len(), 1, "lane {}: {fitted:?}", lane.id);
+        let other = c.site.lane(fitted[0].lane).unwrap();
+        let expected = eta_sum(lane.id, other.y_m) / eta_sum(other.id, other.y_m);
+        println!(
+            "lane {} from lane {}: cross-talk {:.4} (closed form {expected:.4})",
+            lane.id, other.id, fitted[0].ratio
+        );
+        assert!(
+            (fitted[0].ratio - expected).abs() < 0.005,
+            "lane {}: {} vs {expected}",
+            lane.id,
+            fitted[0].ratio
+        );
+    }
+    // Side-by-side pairs (another seed): each truck weighed within 5 % (the COST 323 A(5)
+    // tolerance for gross weight). Measured on seed 12 before the correction: +5.1 … +10.2 %
+    // (each lane's sum held the other truck's cross-talk); with it, on seed 12: see the print.
+    let (blocks, truths) = side_by_side(&c, 4, 12);
+    let mut plain = cal.clone();
+    plain.lanes.iter_mut().for_each(|l| l.cross_talk.clear());
+    let w0 = harness::weigh(&c.site, Some(plain), &blocks, Signals::Drop).unwrap();
+    for (r, t) in match_truth(&w0.records, &truths) {
+        let (r, t) = (&w0.records[r], &truths[t]);
+        println!(
+            "default site without the correction, lane {} class {}: GVW error {:+.2} %",
+            t.lane,
+            t.class,
+            100.0 * (r.strain.gvw_n - t.gvw_n) / t.gvw_n
+        );
+    }
+    let w = harness::weigh(&c.site, Some(cal), &blocks, Signals::Drop).unwrap();
+    let pairs = match_truth(&w.records, &truths);
+    assert_eq!(pairs.len(), truths.len(), "{:?}", w.rejected);
+    for (r, t) in pairs {
+        let (r, t) = (&w.records[r], &truths[t]);
+        let e = (r.strain.gvw_n - t.gvw_n) / t.gvw_n;
+        println!(
+            "default site, lane {} class {} side by side: GVW error {:+.2} %",
+            t.lane,
+            t.class,
+            100.0 * e
+        );
+        assert_eq!(r.axle_count(), t.axle_loads_n.len());
+        assert!(e.abs() < 0.05, "lane {}: {:+.2} %", t.lane, 100.0 * e);
+    }
+}
+
 #[test]
 fn trucks_side_by_side_on_lanes_sharing_every_gauge_are_each_weighed() {
     // Pairs of calibration-run trucks (another seed) put side by side: lane 2's truck arrives

@@ -39,7 +39,8 @@ use crate::vbi::damage::DamageSchedule;
 use crate::vbi::sim::Simulator;
 use crate::vbi::traffic::calibration_run;
 use crate::wim::calibrate::{
-    CalibrationMethod, PassSpan, TruckPass, fit_lines, speed_calibration, transverse_shares,
+    CalibrationMethod, PassSpan, TruckPass, cross_talk_ratios, fit_lines, speed_calibration,
+    transverse_shares,
 };
 use crate::wim::campaign::{
     Campaign, CampaignClasses, CampaignReport, PassErrors, PassReport, Selected,
@@ -250,7 +251,9 @@ pub fn calibrate(
 
 /// Pass 1's transverse factors (`wim::calibrate::transverse_shares`) over the spans of the
 /// `usable` records, into the lanes of `speed` that share weighing gauges: pass 2 then weighs
-/// each lane on its separated response and fits its line to it.
+/// each lane on its separated response and fits its line to it. Likewise the cross-talk
+/// ratios between lanes with disjoint gauges (`wim::calibrate::cross_talk_ratios`), which the
+/// engine uses to take another lane's vehicle out of a lane's sum.
 fn with_transverse(
     site: &Site,
     blocks: &[Block],
@@ -261,6 +264,11 @@ fn with_transverse(
     for (lane, shares) in transverse_shares(site, blocks, &spans) {
         if let Some(l) = speed.lanes.iter_mut().find(|l| l.lane == lane) {
             l.transverse = shares;
+        }
+    }
+    for (lane, ratios) in cross_talk_ratios(site, blocks, &spans) {
+        if let Some(l) = speed.lanes.iter_mut().find(|l| l.lane == lane) {
+            l.cross_talk = ratios;
         }
     }
 }

@@ -28,8 +28,8 @@ use crate::signal::stats::median;
 use nalgebra::{DMatrix, DVector};
 
 pub use super::calibration::{
-    Calibration, CalibrationMethod, FORMAT_VERSION, FactorModel, GaugeShare, LaneCalibration,
-    SpeedBandLine,
+    Calibration, CalibrationMethod, CrossTalk, FORMAT_VERSION, FactorModel, GaugeShare,
+    LaneCalibration, SpeedBandLine,
 };
 use crate::model::Block;
 
@@ -312,6 +312,7 @@ pub fn speed_calibration(
             acceleration_bands: Vec::new(),
             factor: None,
             transverse: Vec::new(),
+            cross_talk: Vec::new(),
         });
     }
     Ok(speed_only)
@@ -429,6 +430,88 @@ pub(crate) fn transverse_shares(
                     })
                     .collect(),
             ));
+        }
+    }
+    out
+}
+
+/// The cross-talk ratios ([`CrossTalk`]) between lanes with disjoint weighing gauges, from the
+/// calibration passes in `spans` (each truck alone on the bridge): for lane k and another lane
+/// j, c_kj = Σ⟨s_k, s_j⟩ / Σ⟨s_j, s_j⟩ over lane j's passes, s the lanes' plain weighing sums
+/// (each gauge's zero level the median of the 0.25 s before the vehicle arrives) — the
+/// least-squares response of lane k's sum per unit of lane j's while only lane j is loaded.
+/// The model behind it: the gauges of both lanes lie on the same cross-section, so a vehicle's
+/// response on the other lane's gauges has the shape of its response on its own lane's,
+/// scaled (checked in docs/wim.md on the hazard simulator: the residual of the fit).
+pub(crate) fn cross_talk_ratios(
+    site: &Site,
+    blocks: &[Block],
+    spans: &[PassSpan],
+) -> Vec<(u8, Vec<CrossTalk>)> {
+    let lead = NS_PER_S / 4;
+    // Lane k's plain weighing sum over a span, zero levels from before it.
+    let lane_sum = |k: usize, span: &PassSpan| -> Option<Vec<f64>> {
+        let mut sum: Option<Vec<f64>> = None;
+        for c in &site.lanes[k].weighing_channels {
+            let ci = site.channel_index(*c)?;
+            let zero: Vec<f64> = channel_window(blocks, ci, span.start_ns - lead, span.start_ns)
+                .into_iter()
+                .filter(|x| x.is_finite())
+                .collect();
+            if zero.is_empty() {
+                return None;
+            }
+            let z = median(&zero);
+            let x = channel_window(blocks, ci, span.start_ns, span.end_ns);
+            match &mut sum {
+                None => sum = Some(x.into_iter().map(|v| v - z).collect()),
+                Some(s) => {
+                    let n = s.len().min(x.len());
+                    s.truncate(n);
+                    s.iter_mut().zip(&x).for_each(|(a, v)| *a += v - z);
+                }
+            }
+        }
+        sum
+    };
+    // Lanes that share gauges with any other are separated by their transverse factors, and
+    // their sums are not plain sums: no ratio into or from them.
+    let alone = |k: usize| super::transverse::group(site, k).len() == 1;
+    let disjoint = |k: usize, j: usize| {
+        let a = &site.lanes[k].weighing_channels;
+        alone(k)
+            && alone(j)
+            && site.lanes[j]
+                .weighing_channels
+                .iter()
+                .all(|c| !a.contains(c))
+    };
+    let mut out = Vec::new();
+    for k in 0..site.lanes.len() {
+        let mut ratios = Vec::new();
+        for j in (0..site.lanes.len()).filter(|&j| j != k && disjoint(k, j)) {
+            let (mut cross, mut total) = (0.0, 0.0);
+            for span in spans.iter().filter(|s| s.lane == site.lanes[j].id) {
+                let (Some(sk), Some(sj)) = (lane_sum(k, span), lane_sum(j, span)) else {
+                    continue;
+                };
+                for (a, b) in sk.iter().zip(&sj) {
+                    if a.is_finite() && b.is_finite() {
+                        cross += a * b;
+                        total += b * b;
+                    }
+                }
+            }
+            let ratio = cross / total;
+            if total > 0.0 && ratio.is_finite() && ratio.abs() < 1.0 {
+                ratios.push(CrossTalk {
+                    lane: site.lanes[j].id,
+                    ratio,
+                });
+            }
+        }
+        if !ratios.is_empty() {
+            out.push((site.lanes[k].id, ratios));
         }
     }
     out
@@ -687,6 +770,9 @@ pub fn fit_lines(
             transverse: speed
                 .lane(lane.id)
                 .map_or_else(Vec::new, |c| c.transverse.clone()),
+            cross_talk: speed
+                .lane(lane.id)
+                .map_or_else(Vec::new, |c| c.cross_talk.clone()),
         });
     }
     if lanes.is_empty() {

@@ -58,6 +58,22 @@ pub struct LaneCalibration {
     /// lanes whose gauges serve them alone: not needed; then the prior of `[wim]`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub transverse: Vec<GaugeShare>,
+    /// Cross-talk into this lane's weighing sum from the other lanes' vehicles (lanes whose
+    /// weighing gauges are disjoint from this lane's; shared gauges are separated by
+    /// `transverse` instead): per other lane, the response of this lane's sum per unit of that
+    /// lane's own sum while its vehicle is alone on the bridge. The engine takes the other
+    /// lanes' vehicles out of a lane's sum with them when they overlap (docs/wim.md, "Multiple
+    /// presence"). Absent in older files and for one-lane sites: no correction.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cross_talk: Vec<CrossTalk>,
+}
+
+/// The response of a lane's weighing sum to a vehicle in lane `lane`, per unit of lane `lane`'s
+/// own weighing sum (dimensionless: both sums are in the channels' units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CrossTalk {
+    pub lane: u8,
+    pub ratio: f64,
 }
 
 /// One gauge's transverse factor for a lane.
@@ -216,6 +232,16 @@ impl Calibration {
                 return Err(WimError::CalibrationFile(format!(
                     "lane {}: a transverse factor is not finite or names a channel the site \
                      does not have",
+                    l.lane
+                )));
+            }
+            if l.cross_talk.iter().any(|c| {
+                !(c.ratio.is_finite() && c.ratio.abs() < 1.0)
+                    || c.lane == l.lane
+                    || site.lane(c.lane).is_none()
+            }) {
+                return Err(WimError::CalibrationFile(format!(
+                    "lane {}: a cross-talk ratio is not finite, not below 1 in magnitude, or names                      this lane or a lane the site does not have",
                     l.lane
                 )));
             }

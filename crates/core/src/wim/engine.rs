@@ -84,6 +84,9 @@ struct LaneState {
     last_event: Option<(u64, u64)>,
     /// Too-long events in a row (reset by an event that closes).
     too_long_run: u32,
+    /// The calibration's cross-talk into this lane's sum: (other lane's index, response of this
+    /// lane's sum per unit of that lane's own sum).
+    cross: Vec<(usize, f64)>,
 }
 
 /// The other lanes an event overlaps, once it is known not to be their echo.
@@ -95,6 +98,8 @@ struct Overlap {
     inseparable: Option<(u8, f64)>,
     /// (lane, its weighing-sum peak ÷ this event's), for the reject detail.
     ratios: Vec<(u8, f64)>,
+    /// Indices of the lanes that had a vehicle at the same time (not this event's echo).
+    busy: Vec<usize>,
 }
 
 /// What the stages made of one event, before it is cut into vehicles.
@@ -196,6 +201,15 @@ impl LaneState {
             resolution: f64::MIN_POSITIVE,
             last_event: None,
             too_long_run: 0,
+            cross: cal.map_or_else(Vec::new, |c| {
+                c.cross_talk
+                    .iter()
+                    .filter_map(|x| {
+                        let j = site.lanes.iter().position(|l| l.id == x.lane)?;
+                        Some((j, x.ratio))
+                    })
+                    .collect()
+            }),
         })
     }
 }
@@ -739,7 +753,7 @@ impl WimEngine {
         let weighed = samples
             .ok_or_else(lost)
             .and_then(|s| self.event(k, (start, end), s).ok_or_else(lost))
-            .and_then(|ev| self.weigh(k, ev, overlap.other_busy));
+            .and_then(|ev| self.weigh(k, ev, &overlap.busy));
         weighed.unwrap_or_else(|r| {
             let detail = format!(
                 "{} (overlapping lanes with their weighing-sum ratio: {:.3?})",
@@ -766,6 +780,7 @@ impl WimEngine {
             other_busy: false,
             inseparable: None,
             ratios: Vec::new(),
+            busy: Vec::new(),
         };
         for j in 0..self.lanes.len() {
             let o = &self.lanes[j];
@@ -811,6 +826,7 @@ impl WimEngine {
             }
             if !echo(theirs, own) {
                 overlap.other_busy = true;
+                overlap.busy.push(j);
                 if same_sum {
                     overlap.inseparable =
                         me.inseparable.as_ref().map(|(_, cond)| (o.lane.id, *cond));
@@ -868,19 +884,16 @@ impl WimEngine {
     }
 
     /// Weigh one event of lane `k`: the chain of stages, then the records.
-    fn weigh(
-        &mut self,
-        k: usize,
-        mut ev: Event,
-        other_busy: bool,
-    ) -> Result<Vec<WimOutput>, Reject> {
+    fn weigh(&mut self, k: usize, mut ev: Event, busy: &[usize]) -> Result<Vec<WimOutput>, Reject> {
+        let other_busy = !busy.is_empty();
         // split's channel checks (each channel against its own noise and history): the sum.
         let k_dead = self.cfg.dead_channel_k_sigma;
         let sum = event::weighing_sum(&ev.samples, &self.lanes[k].channels, k_dead);
         if let Ok(w) = &sum {
             self.lanes[k].channels.learn(w);
         }
-        let sum = sum?;
+        let mut sum = sum?;
+        self.remove_cross_talk(k, &ev, busy, &mut sum.sum);
         let ls = &self.lanes[k];
         let mut flags = sum.flags;
         // axles on the FAD pair, then speed (all axles timed jointly on both sensors).
@@ -939,6 +952,62 @@ impl WimEngine {
     }
 
     /// The lane state of lane id `id`.
+    /// Multiple presence: lane `k`'s weighing `sum` over event `ev` less the response of the
+    /// vehicles of the `busy` lanes, with the calibration's cross-talk ratios. Over the lanes
+    /// M = {k} ∪ busy (those with a ratio), each lane's plain sum is s_a = r_a + Σ_b c_ab·r_b
+    /// (r_b lane b's vehicles' response on its own sum, c_ab the ratio into lane a from lane
+    /// b); lane k's own response is row k of C⁻¹ applied to the sums at every sample. Exact in
+    /// that linear model whatever the vehicles do, so a lane with no vehicle (r_b = 0) leaves
+    /// r_k unchanged. Nothing changes without ratios (no calibration, one lane, shared gauges).
+    fn remove_cross_talk(&self, k: usize, ev: &Event, busy: &[usize], sum: &mut [f64]) {
+        let ls = &self.lanes[k];
+        let mut m: Vec<usize> = vec![k];
+        m.extend(
+            busy.iter()
+                .copied()
+                .filter(|j| ls.cross.iter().any(|(b, _)| b == j)),
+        );
+        if m.len() < 2 {
+            return;
+        }
+        let ratio = |a: usize, b: usize| {
+            self.lanes[a]
+                .cross
+                .iter()
+                .find(|(j, _)| *j == b)
+                .map_or(0.0, |(_, c)| *c)
+        };
+        let c = nalgebra::DMatrix::from_fn(m.len(), m.len(), |i, j| {
+            if i == j { 1.0 } else { ratio(m[i], m[j]) }
+        });
+        let Some(inv) = c.try_inverse() else {
+            return;
+        };
+        // Row 0 (lane k): its own sum's weight, then each busy lane's plain sum's.
+        let own = inv[(0, 0)];
+        let others: Option<Vec<(f64, Vec<f64>)>> = m[1..]
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| {
+                let mut s = vec![0.0; sum.len()];
+                for c in &self.lanes[j].lane.weighing_channels {
+                    let ci = self.site.channel_index(*c)?;
+                    let (x, _) =
+                        self.ring
+                            .extract_offset(ci, ev.start, ev.end, self.zero.baseline(ci))?;
+                    s.iter_mut().zip(&x).for_each(|(a, v)| *a += v);
+                }
+                Some((inv[(0, i + 1)], s))
+            })
+            .collect();
+        let Some(others) = others else {
+            return;
+        };
+        for (t, x) in sum.iter_mut().enumerate() {
+            *x = own * *x + others.iter().map(|(w, s)| w * s[t]).sum::<f64>();
+        }
+    }
+
     fn lanes_by_id(&self, id: u8) -> Option<&LaneState> {
         self.lanes.iter().find(|l| l.lane.id == id)
     }
