@@ -52,9 +52,16 @@ fn replay_hour(c: &mut Criterion) {
             let db = dir.path().join(format!("run{run}.db"));
             rt.block_on(async {
                 let store = Store::open_path(&db).await.expect("store");
-                let s = replay_to_store(site, &rec_path, Some(calibration.clone()), &store, |_| {})
-                    .await
-                    .expect("replay");
+                let s = replay_to_store(
+                    site,
+                    &rec_path,
+                    Some(calibration.clone()),
+                    &store,
+                    None,
+                    |_| {},
+                )
+                .await
+                .expect("replay");
                 assert!(s.vehicles.inserted > 0, "the hour holds vehicles");
                 store.close().await;
                 s.vehicles.inserted

@@ -126,19 +126,7 @@ fn stored(db: &Path) -> Stored {
         .unwrap();
     rt.block_on(async {
         let store = Store::open(db.to_str().unwrap()).await.unwrap();
-        let mut vehicles = Vec::new();
-        let mut q = VehicleQuery {
-            limit: 1000,
-            ..VehicleQuery::default()
-        };
-        loop {
-            let page = store.list_vehicles(&q).await.unwrap();
-            vehicles.extend(page.items);
-            match page.next {
-                Some(c) => q.after = Some(c),
-                None => break,
-            }
-        }
+        let vehicles = all_vehicles(&store).await;
         let truths = store
             .truths(i64::MIN, i64::MAX)
             .await
@@ -159,6 +147,24 @@ fn stored(db: &Path) -> Stored {
             saved,
         }
     })
+}
+
+/// Every stored vehicle, in the store's (lane, time) order.
+async fn all_vehicles(store: &Store) -> Vec<VehicleRow> {
+    let mut vehicles = Vec::new();
+    let mut q = VehicleQuery {
+        limit: 1000,
+        ..VehicleQuery::default()
+    };
+    loop {
+        let page = store.list_vehicles(&q).await.unwrap();
+        vehicles.extend(page.items);
+        match page.next {
+            Some(c) => q.after = Some(c),
+            None => break,
+        }
+    }
+    vehicles
 }
 
 /// The rows of a list answer (`{"items": [...]}`).
@@ -725,4 +731,78 @@ fn a_new_calibration_resets_the_trackers_where_it_takes_over() {
         second.lane(1).unwrap().trucks > lane1,
         "continued, not reset"
     );
+}
+
+#[test]
+fn replay_with_selfcal_stores_the_factors_the_daemon_would() {
+    // One recording (`simulate`, a 10 % EI loss ramped in at 300 s: the steer loads rise by
+    // 1/0.9 − 1 = 11.1 %, so the correction moves off 1), replayed into two databases. With
+    // `--selfcal` every stored factor is the one a fresh tracker fed the stored records in
+    // order gives (the rule the daemon's writer follows, checked in the kill test above), and
+    // some reach past 1.05; without it no factor is stored (reported = strain).
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = site_file(
+        dir.path(),
+        "site.toml",
+        40_000,
+        "window = 15\nmax_correction = 0.2",
+    );
+    let rec = dir.path().join("rec.mcap");
+    let bw = |args: &[&str]| common::cli::ok(&common::cli::bw(args));
+    let c = cfg.to_str().unwrap();
+    bw(&[
+        "simulate",
+        "--config",
+        c,
+        "--duration",
+        "15min",
+        "--seed",
+        "4",
+        "--damage",
+        "global:10%@300s+60s",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let (on, off) = (dir.path().join("on.db"), dir.path().join("off.db"));
+    for (db, extra) in [(&on, Some("--selfcal")), (&off, None)] {
+        let mut args = vec!["replay", "--config", c, rec.to_str().unwrap()];
+        args.extend(["--db", db.to_str().unwrap()]);
+        args.extend(extra);
+        bw(&args);
+    }
+    let rows = |db: &Path| {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let store = Store::open(db.to_str().unwrap()).await.unwrap();
+            let v = all_vehicles(&store).await;
+            store.close().await;
+            v
+        })
+    };
+    let (with, without) = (rows(&on), rows(&off));
+    assert!(with.len() > 200, "{} vehicles", with.len());
+    assert_eq!(with.len(), without.len());
+    // The tracker sees the records in the order weighed: by time over both lanes.
+    let mut order: Vec<&VehicleRow> = with.iter().collect();
+    order.sort_by_key(|r| (r.record.time_ns, r.record.lane));
+    let params = SteerParams {
+        window: 15,
+        max_correction: 0.2,
+    };
+    let mut fresh = SelfCalibration::new(params, None);
+    let mut moved = 0;
+    for r in order {
+        let f = fresh.push(&r.record).factor;
+        assert_eq!(r.selfcal_factor, Some(f), "vehicle {}", r.id);
+        moved += usize::from(f > 1.05);
+    }
+    assert!(moved > 20, "only {moved} records with a factor past 1.05");
+    assert!(without.iter().all(|r| r.selfcal_factor.is_none()));
+    // The strain weights are the same in both: the factor is applied to reported weights only.
+    for (a, b) in with.iter().zip(&without) {
+        assert_eq!(a.record.strain.axle_loads_n, b.record.strain.axle_loads_n);
+    }
 }

@@ -36,6 +36,12 @@ pub(crate) struct ReplayArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Track the traffic self-calibration over the recording as the daemon does
+    /// (`[monitor.selfcal]` of the configuration: window, bound; docs/calibration.md) and store
+    /// each vehicle's factor, so the API's reported weights are the daemon's. Without it the
+    /// records keep the campaign's weights as reported ones (factor 1).
+    #[arg(long)]
+    pub selfcal: bool,
 }
 
 /// Load the calibration named on the command line, or the store's active one.
@@ -70,7 +76,18 @@ pub(crate) async fn load_calibration(
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
-    let site = super::load_config(args.config.as_deref())?.site;
+    let config = super::load_config(args.config.as_deref())?;
+    let site = config.site;
+    let selfcal = args.selfcal.then(|| {
+        let c = config.monitor.selfcal;
+        crate::wim::selfcal::SelfCalibration::new(
+            crate::wim::selfcal::SteerParams {
+                window: c.window,
+                max_correction: c.max_correction,
+            },
+            None,
+        )
+    });
     // One writer per database (store::lock): held until the replay returns.
     let _lock = crate::store::DbLock::acquire(&args.db)?;
     let rt = tokio::runtime::Runtime::new().context("starting the async runtime")?;
@@ -87,9 +104,14 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<Option<u8>> {
         let total = std::fs::metadata(&args.recording).map(|m| m.len()).unwrap_or(0);
         let bar = bytes_bar(total);
         let b2 = bar.clone();
-        let summary = replay_to_store(&site, &args.recording, calibration, &store, move |n| {
-            b2.set_position(n)
-        })
+        let summary = replay_to_store(
+            &site,
+            &args.recording,
+            calibration,
+            &store,
+            selfcal,
+            move |n| b2.set_position(n),
+        )
         .await?;
         bar.finish_and_clear();
         store.close().await;

@@ -19,6 +19,7 @@ use crate::ingest::validate::{BlockLimits, BlockValidator};
 use crate::model::SourceItem;
 use crate::store::{IngestBatch, InsertCounts, Store};
 use crate::wim::calibrate::Calibration;
+use crate::wim::selfcal::SelfCalibration;
 
 use super::pipeline::{Batch, BatchPolicy, WimStage};
 
@@ -65,6 +66,7 @@ pub async fn replay_to_store(
     path: &Path,
     calibration: Option<Calibration>,
     store: &Store,
+    mut selfcal: Option<SelfCalibration>,
     on_bytes: impl Fn(u64) + Send + 'static,
 ) -> anyhow::Result<ReplaySummary> {
     let started = Instant::now();
@@ -143,15 +145,24 @@ pub async fn replay_to_store(
         if batch.last_block_ns.is_some() {
             summary.last_block_ns = batch.last_block_ns;
         }
+        // With `--selfcal`, each record gets the factor the daemon's writer would give it: the
+        // trackers see the records in the order weighed (docs/calibration.md); without it the
+        // database holds the recording as the campaign weighed it.
+        let factors: Vec<(u8, i64, f64)> = match &mut selfcal {
+            Some(sc) => batch
+                .vehicles
+                .iter()
+                .map(|(r, _)| (r.lane, r.time_ns, sc.push(r).factor))
+                .collect(),
+            None => Vec::new(),
+        };
         let counts = store
             .write_batch(IngestBatch {
                 vehicles: &batch.vehicles,
                 rejected: &batch.rejected,
                 truths: &batch.truths,
                 checkpoint: None,
-                // `replay` weighs a recording into a database as the campaign made it: no
-                // self-calibration (the daemon's, `bridgewatch run`, docs/calibration.md).
-                selfcal_factors: &[],
+                selfcal_factors: &factors,
             })
             .await;
         match counts {

@@ -240,12 +240,13 @@ fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
     }
 }
 
-/// KNOWN FAILURE: the strain gross weight reaches B+(7) (mean −0.87 %, std 2.82 %, δmin 5.89 %)
-/// against issue 14's A(5). Alone on the bridge the trucks are weighed at −1.4 ± 1.9 %; with
-/// another lane busy at +1.4 ± 5.4 % (the engine does not take the other lane's vehicle out of
-/// a lane's weighing sum; docs/wim.md).
+/// KNOWN FAILURE on other seeds: with the day-long campaign and the cross-talk correction the
+/// strain gross weight reaches A(5) on these seeds (mean −1.22 %, std 2.04 %, δmin 4.70 %) but
+/// B+(7) on seeds 91/92 (mean −1.83 %, std 2.36 %, δmin 5.82 %): the traffic is weighed about
+/// 0.25 t light whatever its weight (−2.2 % on light 2-axle trucks, −0.8 % on loaded artics;
+/// docs/wim.md). Ignored until the target holds on seeds it was not developed on.
 #[test]
-#[ignore = "issue 14 target not met on the hazard simulator: strain GVW B+(7), target A(5) (docs/wim.md)"]
+#[ignore = "issue 14 target not robust on the hazard simulator: strain GVW A(5) here, B+(7) on seeds 91/92 (docs/wim.md)"]
 fn hazard_traffic_weighs_gross_weight_at_class_a5() {
     let gw = run()
         .report
