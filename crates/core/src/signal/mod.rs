@@ -19,7 +19,10 @@
 //! - [`modal`]: natural frequency and damping of a free vibration (FFT peak, damped-sinusoid fit).
 //! - [`stats`]: median, quantiles, the robust σ (1.4826·MAD), relative errors.
 //! - [`hilbert`]: analytic signal, instantaneous amplitude and frequency.
-//! - [`butter`]: zero-phase Butterworth band-pass (`filtfilt`).
+//! - [`butter`]: zero-phase Butterworth band-pass (`filtfilt`), the causal Butterworth low-pass
+//!   of a logger (its response and group delay).
+//! - [`equalise`]: the inverse of a declared logger low-pass, band-limited by the widest
+//!   Gaussian that never amplifies.
 //! - [`emd`]: empirical mode decomposition and seed-003's period moving-average pre-filter.
 //! - [`cwt`]: continuous wavelet transform (Morlet, Modified Littlewood–Paley), instantaneous
 //!   energy normalisation, ridge extraction.
@@ -29,6 +32,7 @@
 pub mod butter;
 pub mod cwt;
 pub mod emd;
+pub mod equalise;
 pub mod filter;
 pub mod hilbert;
 pub(crate) mod modal;

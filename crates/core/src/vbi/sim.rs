@@ -321,7 +321,7 @@ impl<I: Iterator<Item = VehicleTruth>> Simulator<I> {
             sensors: SensorModel::new(site, &sim.sensors, &setup.modes),
             noise: SensorNoise::new(site, &sim.sensors, seed),
             env,
-            logger: LoggerStage::new(site, sim),
+            logger: LoggerStage::new(site, sim)?,
             wander: BaselineWander::new(site, sim, seed),
             restraint_alpha,
             site: site.clone(),
