@@ -556,7 +556,7 @@ impl SiteFile {
         for msg in simulator.validate(&channels) {
             p.push("simulator", msg);
         }
-        for msg in self.wim.validate() {
+        for msg in self.wim.validate(rate) {
             p.0.push(msg);
         }
         let wim = self.wim.for_site(&lanes, &channels, &mut p.0);

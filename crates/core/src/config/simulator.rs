@@ -59,26 +59,13 @@ impl HazardsConfig {
     /// Problems with the section.
     pub fn validate(&self, sample_rate_hz: Option<u32>, out: &mut Vec<String>) {
         if let Some(a) = &self.antialias {
-            if !(a.cutoff_hz > 0.0 && a.cutoff_hz.is_finite()) {
-                out.push(format!(
-                    "hazards.antialias.cutoff_hz must be > 0, got {}",
-                    a.cutoff_hz
-                ));
-            } else if let Some(fs) = sample_rate_hz
-                && !(a.cutoff_hz < 0.5 * f64::from(fs))
-            {
-                out.push(format!(
-                    "hazards.antialias.cutoff_hz {} must be below the Nyquist frequency {} Hz",
-                    a.cutoff_hz,
-                    0.5 * f64::from(fs)
-                ));
-            }
-            if !(1..=8).contains(&a.order) {
-                out.push(format!(
-                    "hazards.antialias.order must be 1..=8, got {}",
-                    a.order
-                ));
-            }
+            super::wim::check_lowpass(
+                "hazards.antialias",
+                a.cutoff_hz,
+                a.order,
+                sample_rate_hz,
+                out,
+            );
         }
         if let Some(u) = self.logger_strain_per_unit
             && !(u > 0.0 && u.is_finite())

@@ -107,6 +107,57 @@ pub struct WimConfig {
     /// share matrix the lanes cannot be told apart and an event that overlaps one on a lane
     /// sharing its gauges is refused (`weigh_failed`, the detail says so).
     pub transverse_condition_max: f64,
+    /// What the logger does to its signals before it exports them: its anti-alias low-pass, a
+    /// property of the site (SiWIM documents its filter). When declared, the engine equalises
+    /// the filter out of each event's FAD signals before the axle detector (`signal::equalise`,
+    /// docs/wim.md); absent (the default), no equalisation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub logger_lowpass: Option<LoggerLowpass>,
+}
+
+/// The kind of a declared logger low-pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LowpassKind {
+    /// A Butterworth low-pass (maximally flat), as SiWIM and most WIM loggers use.
+    Butterworth,
+}
+
+/// A logger's anti-alias low-pass as the site file declares it:
+/// `logger_lowpass = { kind = "butterworth", order = 4, cutoff_hz = 35.0 }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoggerLowpass {
+    pub kind: LowpassKind,
+    /// Filter order (4 = 24 dB/octave), 1..=8.
+    pub order: u32,
+    /// −3 dB frequency, Hz, below the Nyquist frequency.
+    pub cutoff_hz: f64,
+}
+
+/// Problems with a Butterworth low-pass declared at `path` (`hazards.antialias`,
+/// `wim.logger_lowpass`): the cut-off positive and below the Nyquist frequency of
+/// `sample_rate_hz` (when known), the order 1..=8 (what `signal::butter` designs).
+pub(crate) fn check_lowpass(
+    path: &str,
+    cutoff_hz: f64,
+    order: u32,
+    sample_rate_hz: Option<u32>,
+    out: &mut Vec<String>,
+) {
+    if !(cutoff_hz > 0.0 && cutoff_hz.is_finite()) {
+        out.push(format!("{path}.cutoff_hz must be > 0, got {cutoff_hz}"));
+    } else if let Some(fs) = sample_rate_hz
+        && !(cutoff_hz < 0.5 * f64::from(fs))
+    {
+        out.push(format!(
+            "{path}.cutoff_hz {cutoff_hz} must be below the Nyquist frequency {} Hz",
+            0.5 * f64::from(fs)
+        ));
+    }
+    if !(1..=8).contains(&order) {
+        out.push(format!("{path}.order must be 1..=8, got {order}"));
+    }
 }
 
 impl Default for WimConfig {
@@ -153,14 +204,25 @@ impl Default for WimConfig {
             accel_band_trucks: 4,
             transverse_spread_m: 1.5,
             transverse_condition_max: 30.0,
+            logger_lowpass: None,
         }
     }
 }
 
 impl WimConfig {
-    /// Problems with the values, as `field: message`.
-    pub fn validate(&self) -> Vec<String> {
+    /// Problems with the values, as `field: message` (`sample_rate_hz`: the site's, for the
+    /// logger low-pass's Nyquist check).
+    pub fn validate(&self, sample_rate_hz: u32) -> Vec<String> {
         let mut p = Vec::new();
+        if let Some(lp) = &self.logger_lowpass {
+            check_lowpass(
+                "wim.logger_lowpass",
+                lp.cutoff_hz,
+                lp.order,
+                Some(sample_rate_hz),
+                &mut p,
+            );
+        }
         let positive = [
             ("trigger_k_sigma", self.trigger_k_sigma),
             ("dead_channel_k_sigma", self.dead_channel_k_sigma),
@@ -330,7 +392,7 @@ mod tests {
             "trigger_on_strain = 4e-6\nsaturation_strain = 2e-3\nmin_axle_load_n = 6000.0\n",
         )
         .unwrap();
-        let p = old.validate();
+        let p = old.validate(512);
         assert_eq!(p.len(), 3, "{p:?}");
         assert!(
             p[0].starts_with("wim.trigger_on_strain: removed") && p[0].contains("trigger_k_sigma")
@@ -342,10 +404,62 @@ mod tests {
             p[2].starts_with("wim.min_axle_load_n: removed") && p[2].contains("ghost_axle_ratio")
         );
         // The defaults are valid and carry no absolute level; a full scale in logger units is.
-        assert!(WimConfig::default().validate().is_empty());
+        assert!(WimConfig::default().validate(512).is_empty());
         let logger: WimConfig = toml::from_str("saturation_level = 1.2").unwrap();
-        assert!(logger.validate().is_empty());
+        assert!(logger.validate(512).is_empty());
         let bad: WimConfig = toml::from_str("saturation_level = -1.0").unwrap();
-        assert_eq!(bad.validate().len(), 1);
+        assert_eq!(bad.validate(512).len(), 1);
+    }
+
+    #[test]
+    fn the_logger_lowpass_is_declared_and_checked() {
+        let ok: WimConfig = toml::from_str(
+            "logger_lowpass = { kind = \"butterworth\", order = 4, cutoff_hz = 35.0 }",
+        )
+        .unwrap();
+        assert_eq!(
+            ok.logger_lowpass,
+            Some(LoggerLowpass {
+                kind: LowpassKind::Butterworth,
+                order: 4,
+                cutoff_hz: 35.0
+            })
+        );
+        assert!(ok.validate(512).is_empty());
+        // 35 Hz is above the Nyquist frequency of a 64 Hz logger; order 0; a negative cut-off.
+        assert_eq!(
+            ok.validate(64),
+            vec![
+                "wim.logger_lowpass.cutoff_hz 35 must be below the Nyquist frequency 32 Hz"
+                    .to_string()
+            ]
+        );
+        let bad: WimConfig =
+            toml::from_str("logger_lowpass = { kind = \"butterworth\", order = 0, cutoff_hz = -1.0 }")
+                .unwrap();
+        assert_eq!(
+            bad.validate(512),
+            vec![
+                "wim.logger_lowpass.cutoff_hz must be > 0, got -1".to_string(),
+                "wim.logger_lowpass.order must be 1..=8, got 0".to_string()
+            ]
+        );
+        // An unknown kind, a missing key and an unknown key are parse errors naming them.
+        let e = toml::from_str::<WimConfig>(
+            "logger_lowpass = { kind = \"bessel\", order = 4, cutoff_hz = 35.0 }",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("bessel") && e.contains("butterworth"), "{e}");
+        let e = toml::from_str::<WimConfig>("logger_lowpass = { kind = \"butterworth\", order = 4 }")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cutoff_hz"), "{e}");
+        let e = toml::from_str::<WimConfig>(
+            "logger_lowpass = { kind = \"butterworth\", order = 4, cutoff_hz = 35.0, q = 1 }",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("q"), "{e}");
     }
 }

@@ -27,12 +27,15 @@ use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
 use super::transverse::{self, LaneWeights};
 use super::weigh::{self, GhostRule, LayoutParams, MosesParams, StrainSetup, StrainWeighing};
 use super::{Reject, WimError};
+use crate::config::wim::LowpassKind;
 use crate::config::{ChannelKind, Lane, Site, WimConfig};
 use crate::model::RejectReason;
 use crate::model::{
     Block, EventSignals, RejectedEvent, SourceItem, TemperatureReading, VehicleRecord,
     WarningFlags, WeighResult,
 };
+use crate::signal::butter::ButterworthLowpass;
+use crate::signal::equalise::Equaliser;
 use crate::signal::savgol::SavitzkyGolay;
 
 /// What the engine emits.
@@ -219,6 +222,9 @@ pub struct WimEngine {
     last_end_ns: Option<i64>,
     trig: TriggerParams,
     axle_p: AxleParams,
+    /// The equaliser of the logger's declared low-pass (`[wim] logger_lowpass`), applied to each
+    /// event's FAD pair before the detector; `None` when the site declares no filter.
+    equaliser: Option<Equaliser>,
     fadfit: FadFitParams,
     moses: MosesParams,
     /// Second-derivative filter of acceleration B-WIM.
@@ -275,6 +281,19 @@ impl WimEngine {
             lag_range: (1, (fs * 3.0) as usize),
         };
         let cap = (trig.max_len + trig.pre + trig.post) as usize + 2 * site.block_samples + 16;
+        let equaliser = match &cfg.logger_lowpass {
+            None => None,
+            Some(lp) => {
+                let bad = |e: crate::signal::SignalError| WimError::LoggerLowpass(e.to_string());
+                let filter = match lp.kind {
+                    LowpassKind::Butterworth => {
+                        ButterworthLowpass::new(lp.order, lp.cutoff_hz, fs).map_err(bad)?
+                    }
+                };
+                let longest = (trig.max_len + trig.pre + trig.post) as usize;
+                Some(Equaliser::new(&filter, longest).map_err(bad)?)
+            }
+        };
         Ok(Self {
             ring: SampleRing::new(site.channels.len(), cap),
             zero: ZeroTracker::new(site.channels.len(), cfg.offset_time_constant_s, fs),
@@ -298,6 +317,7 @@ impl WimEngine {
             trig,
             fadfit: FadFitParams::new(axle_p.short_window, axle_p.long_window),
             axle_p,
+            equaliser,
             sg: accel::differentiator(site.wim.accel_sg_window, fs),
             scratch: Vec::new(),
             block_vals: Vec::new(),
@@ -831,6 +851,7 @@ impl WimEngine {
             ls.fad_idx,
             (start, end),
             &self.axle_p,
+            self.equaliser.as_ref(),
         )?;
         // The lane's weights (1 for a plain sum): each channel as it enters the lane's response,
         // its idle σ with it.
@@ -884,7 +905,8 @@ impl WimEngine {
         let ls = &self.lanes[k];
         let mut flags = sum.flags;
         // axles on the FAD pair, then speed (all axles timed jointly on both sensors).
-        let [(fad1, _), (fad2, _)] = &ev.samples.fad;
+        // The FADs with the logger's declared low-pass equalised out (the raw pair without one).
+        let [fad1, fad2] = ev.samples.detector_fad();
         let [f1, f2] = &ev.samples.filtered;
         let pre = self.trig.pre as usize;
         let peaks = axles::detect_event([fad1, fad2], [f1, f2], ls.fad_beta, pre, &self.axle_p)?;

@@ -3,7 +3,9 @@
 //!
 //! [`super::split`] decides where an event starts and ends (global sample indices); this module
 //! holds what the stages after it need from that window as plain values: the lane's weighing and
-//! FAD samples with the zero levels removed, the detector's band-pass of the FAD pair, the
+//! FAD samples with the zero levels removed, the FAD pair with the logger's declared low-pass
+//! equalised out (`signal::equalise`, when the site declares it), the detector's band-pass of
+//! that pair, the
 //! acceleration source's samples, the deck temperature and the clock that turns sample indices
 //! into time. Its first check (dead and flat channels, invalid samples → the weighing sum) and
 //! the cross-talk comparison between lanes live here too, because they read only the event (and,
@@ -18,6 +20,7 @@ use super::axles::{self, AxleParams};
 use super::offset::ZeroTracker;
 use super::split::SampleRing;
 use crate::model::{NS_PER_S, RejectReason, WarningFlags};
+use crate::signal::equalise::Equaliser;
 
 /// Sample index ↔ time: the latest block's first global index and its time stamp.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,16 +38,22 @@ impl Clock {
 }
 
 /// One lane's samples of an event, zero levels removed (invalid samples as 0, with their count
-/// per channel), and the detector's band-pass of its FAD pair: extracted once per event for the
-/// cross-talk check and the weighing.
+/// per channel), the FAD pair equalised when the site declares its logger's low-pass, and the
+/// detector's band-pass of that pair: extracted once per event for the cross-talk check and the
+/// weighing.
 #[derive(Debug, Clone)]
 pub struct LaneSamples {
     pub weigh: Vec<(Vec<f64>, usize)>,
+    /// The FAD samples as the logger wrote them (the channel checks and the stored signals read
+    /// these).
     pub fad: [(Vec<f64>, usize); 2],
+    /// The FAD pair with the logger's low-pass equalised out ([`Equaliser`]), `None` when the
+    /// site declares no filter (then [`Self::detector_fad`] is the raw pair).
+    pub equalised: Option<[Vec<f64>; 2]>,
     /// Idle-noise σ of each weighing channel, then of the two FADs, in their own units (NaN when
     /// not yet known).
     pub sigma: Vec<f64>,
-    /// [`axles::filtered`] of the two FAD signals.
+    /// [`axles::filtered`] of [`Self::detector_fad`].
     pub filtered: [Vec<f64>; 2],
 }
 
@@ -77,7 +86,8 @@ impl ResponsePeaks {
 
 impl LaneSamples {
     /// Channels `weigh_idx` and `fad_idx` of `ring` on global samples `[start, end)`, less their
-    /// zero levels; `None` when the samples are gone.
+    /// zero levels, the FAD pair equalised by `eq` when the site declares its logger's filter;
+    /// `None` when the samples are gone.
     pub fn extract(
         ring: &SampleRing,
         zero: &ZeroTracker,
@@ -85,6 +95,7 @@ impl LaneSamples {
         fad_idx: [usize; 2],
         (start, end): (u64, u64),
         p: &AxleParams,
+        eq: Option<&Equaliser>,
     ) -> Option<Self> {
         let get = |ci: usize| ring.extract_offset(ci, start, end, zero.baseline(ci));
         let weigh = weigh_idx
@@ -92,7 +103,13 @@ impl LaneSamples {
             .map(|&ci| get(ci))
             .collect::<Option<Vec<_>>>()?;
         let fad = [get(fad_idx[0])?, get(fad_idx[1])?];
-        let filtered = [0, 1].map(|j| axles::filtered(&fad[j].0, p));
+        // Invalid samples are zeros here, so the pair is finite and of one length: the
+        // equaliser cannot fail on it (were it to, the raw pair is used).
+        let equalised = eq.and_then(|e| e.apply_pair(&fad[0].0, &fad[1].0).ok());
+        let filtered = match &equalised {
+            Some(q) => [0, 1].map(|j| axles::filtered(&q[j], p)),
+            None => [0, 1].map(|j| axles::filtered(&fad[j].0, p)),
+        };
         let sigma = weigh_idx
             .iter()
             .chain(&fad_idx)
@@ -101,9 +118,19 @@ impl LaneSamples {
         Some(Self {
             weigh,
             fad,
+            equalised,
             sigma,
             filtered,
         })
+    }
+
+    /// The FAD pair the detector, the joint fit and the speed read: equalised when the site
+    /// declares its logger's low-pass, else as written.
+    pub fn detector_fad(&self) -> [&[f64]; 2] {
+        match &self.equalised {
+            Some([a, b]) => [a, b],
+            None => [&self.fad[0].0, &self.fad[1].0],
+        }
     }
 
     /// The response's peaks, for the cross-talk check.
@@ -342,6 +369,7 @@ mod tests {
         LaneSamples {
             weigh,
             fad,
+            equalised: None,
             sigma: vec![f64::NAN; n],
             filtered: [Vec::new(), Vec::new()],
         }

@@ -90,4 +90,6 @@ pub enum WimError {
     Cost323(String),
     #[error("saved engine state does not fit the site: {0}")]
     ResumeState(String),
+    #[error("wim.logger_lowpass: {0}")]
+    LoggerLowpass(String),
 }
