@@ -44,6 +44,10 @@ pub struct AxleParams {
     pub single_sensor_ratio: f64,
     /// Lag search bounds for the FAD pair, samples.
     pub lag_range: (usize, usize),
+    /// Drop light candidates that a heavier peak's shared ring explains ([`ringing_profile`]):
+    /// on when the site declares no logger low-pass (an undeclared filter may still ring), off
+    /// when the FADs are equalised (nothing is left to ring).
+    pub ringing_rule: bool,
 }
 
 /// A qualified maximum: fractional position and height.
@@ -272,7 +276,11 @@ pub fn detect(f1: &[f64], f2: &[f64], g: [&[f64]; 2], idle: usize, p: &AxleParam
     // The logger's ringing, measured on this event's heavy peaks over half the FAD delay.
     let ring_w = (0.5 * lag).round().max(1.0) as usize;
     let candidates = |f: &[f64], gs: &[f64], heavy: &[AxlePeak]| -> Vec<AxlePeak> {
-        let profile = ringing_profile(f, heavy, ring_w);
+        let profile = if p.ringing_rule {
+            ringing_profile(f, heavy, ring_w)
+        } else {
+            None
+        };
         let f_at = |x: f64| f.get(x.round().max(0.0) as usize).copied().unwrap_or(0.0);
         let ringing =
             |a: &AxlePeak| is_ringing(a.pos, f_at(a.pos), heavy, profile.as_deref(), ring_w);
@@ -516,6 +524,7 @@ mod tests {
             min_spacing_over_fad: 0.0,
             single_sensor_ratio: 0.5,
             lag_range: (10, 300),
+            ringing_rule: true,
         };
         let a = detect(&f1, &f2, [&[], &[]], 50, &p);
         assert_eq!(a.t1.len(), 3, "{a:?}");
@@ -523,5 +532,73 @@ mod tests {
             assert!((t - c).abs() < 0.05);
         }
         assert!((a.lag - 70.0).abs() < 0.05);
+    }
+
+    /// Two isolated heavy axles (Gaussian FAD peaks of σ = 3.5 samples, a 0.15 m wheel kernel at
+    /// 22 m/s, on a slow global response; FAD2 56 samples later, 27.4 m/s over 3 m) through the
+    /// logger's 4th-order 35 Hz low-pass: the detector with the ringing rule off finds a ghost
+    /// behind an axle (the ring's positive lobe, 0.96 m behind it); on the same data equalised
+    /// (`signal::equalise`) it finds the two axles only, at the true times plus the low-pass's
+    /// group delay τ (to 0.3 sample).
+    #[test]
+    fn the_equalised_fads_have_no_ghost_behind_an_isolated_axle() {
+        use crate::signal::butter::ButterworthLowpass;
+        use crate::signal::equalise::Equaliser;
+        let fs = 512.0;
+        let (lag, axles) = (56.0, [200.0, 400.0]);
+        let fad = |shift: f64| -> Vec<f64> {
+            (0..800)
+                .map(|i| {
+                    let t = i as f64;
+                    let global = 0.3 * (-(t - 300.0 - shift).powi(2) / (2.0 * 90.0f64.powi(2))).exp();
+                    global
+                        + axles
+                            .iter()
+                            .map(|c| (-(t - c - shift).powi(2) / (2.0 * 3.5 * 3.5)).exp())
+                            .sum::<f64>()
+                })
+                .collect()
+        };
+        let (s1, s2) = (fad(0.0), fad(lag));
+        let lp = ButterworthLowpass::new(4, 35.0, fs).unwrap();
+        let (x1, x2) = (lp.filter(&s1).unwrap(), lp.filter(&s2).unwrap());
+        let odd = |x: f64| (x.round() as usize) | 1;
+        let p = AxleParams {
+            short_window: odd(0.006 * fs),
+            long_window: odd(0.03 * fs),
+            tophat_window: odd(0.04 * fs),
+            heavy_ratio: 0.3,
+            light_ratio: 0.07,
+            k_sigma: 6.0,
+            dip: 0.7,
+            min_separation: 0.9 * fs / 50.0,
+            min_spacing_over_fad: 0.3,
+            single_sensor_ratio: 0.5,
+            lag_range: (1, 1536),
+            ringing_rule: false,
+        };
+        let times = |a: &[f64], b: &[f64]| {
+            let [g1, g2] = filtered_pair(a, b, 1.0, &p);
+            detect(&filtered(a, &p), &filtered(b, &p), [&g1, &g2], 100, &p)
+        };
+        let eq = Equaliser::new(&lp, 1024).unwrap();
+        let [y1, y2] = eq.apply_pair(&x1, &x2).unwrap();
+        // The band-passed ring: the raw low-passed FAD has a positive lobe 18 samples (35 ms)
+        // after the axle's peak, ~10 % of it; the equalised one has none above 0.5 %.
+        let lobe = |x: &[f64]| {
+            let f = filtered(x, &p);
+            let pk = (150..250).max_by(|a, b| f[*a].total_cmp(&f[*b])).unwrap();
+            (pk + 6..pk + 45).map(|i| f[i]).fold(f64::MIN, f64::max) / f[pk]
+        };
+        assert!(lobe(&x1) > 0.05, "raw lobe {}", lobe(&x1));
+        assert!(lobe(&y1) < 0.005, "equalised lobe {}", lobe(&y1));
+        let raw = times(&x1, &x2);
+        assert!(raw.t1.len() > 2, "the ring gives no ghost: {:?}", raw.t1);
+        let a = times(&y1, &y2);
+        assert_eq!(a.t1.len(), 2, "{:?}", a.t1);
+        for (t, c) in a.t1.iter().zip(axles) {
+            assert!((t - c - eq.delay_samples()).abs() < 0.3, "{t} vs {c}");
+        }
+        assert!((a.lag - lag).abs() < 0.3, "{}", a.lag);
     }
 }

@@ -279,6 +279,7 @@ impl WimEngine {
                     .max(1e-3),
             single_sensor_ratio: 0.5,
             lag_range: (1, (fs * 3.0) as usize),
+            ringing_rule: cfg.logger_lowpass.is_none(),
         };
         let cap = (trig.max_len + trig.pre + trig.post) as usize + 2 * site.block_samples + 16;
         let equaliser = match &cfg.logger_lowpass {

@@ -8,7 +8,7 @@ use super::testkit::{self, SynthParams};
 use super::{Calibration, calibrate};
 use crate::config::Site;
 use crate::harness::match_truth;
-use crate::model::{NS_PER_S, RejectReason, VehicleRecord, VehicleTruth, WarningFlags};
+use crate::model::{NS_PER_S, RejectReason, VehicleKind, VehicleRecord, VehicleTruth, WarningFlags};
 
 const T0: i64 = 1_400_000_000 * NS_PER_S;
 
@@ -664,4 +664,68 @@ fn after_a_long_gap_the_zero_levels_restart_from_the_new_run() {
         shifted[1].strain.gvw_n,
         plain[1].strain.gvw_n
     );
+}
+
+/// The synthetic blocks of `truths` through the simulator's logger low-pass (4th-order 35 Hz
+/// Butterworth, `vbi::logger`), as a SiWIM logger exports them.
+fn through_logger(site: &Site, blocks: &[crate::model::Block]) -> Vec<crate::model::Block> {
+    let mut sim = crate::config::Config::default_config().simulator;
+    sim.hazards.antialias = Some(crate::config::simulator::AntiAliasConfig {
+        cutoff_hz: 35.0,
+        order: 4,
+    });
+    let mut stage = crate::vbi::logger::LoggerStage::new(site, &sim)
+        .unwrap()
+        .unwrap();
+    blocks
+        .iter()
+        .map(|b| {
+            let mut s: Vec<Vec<f32>> = b.channels.iter().map(|c| c.samples.clone()).collect();
+            stage.apply(&mut s);
+            let mut out = b.clone();
+            for (c, x) in out.channels.iter_mut().zip(s) {
+                c.samples = x;
+            }
+            out
+        })
+        .collect()
+}
+
+/// Trucks whose FADs went through the logger's 35 Hz low-pass, weighed by an engine told of the
+/// filter (`[wim] logger_lowpass`): every axle count right, spacings within 2 % and speed within
+/// 0.5 % of the truth, and the first axle's time is the unfiltered run's plus the filter's DC
+/// group delay (5.99 samples = 11.70 ms, `signal::butter`) to within 1 ms — the equalised FADs
+/// keep the weighing channels' delay.
+#[test]
+fn a_declared_logger_lowpass_is_equalised_out_of_the_fads() {
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let trucks = [
+        testkit::artic5(0, 1, T0 + NS_PER_S, 22.0),
+        testkit::truck(1, VehicleKind::Rigid3, 2, T0 + 5 * NS_PER_S, 25.0, &[7.0, 9.0, 9.0], &[
+            4.5, 1.35,
+        ]),
+        testkit::truck(2, VehicleKind::Rigid2, 1, T0 + 9 * NS_PER_S, 18.0, &[5.0, 8.0], &[4.0]),
+    ];
+    let raw = testkit::render(&site, &p, &trucks, T0, 0, 13);
+    let filtered = through_logger(&site, &raw);
+    let mut declared = site.clone();
+    declared.wim.logger_lowpass = Some(crate::config::wim::LoggerLowpass {
+        kind: crate::config::wim::LowpassKind::Butterworth,
+        order: 4,
+        cutoff_hz: 35.0,
+    });
+    let (clean, _) = run(&site, None, &raw);
+    let (recs, rej) = run(&declared, None, &filtered);
+    assert_eq!(recs.len(), 3, "{rej:?}");
+    let tau_s = 5.9901 / 512.0;
+    for ((r, c), t) in recs.iter().zip(&clean).zip(&trucks) {
+        assert_eq!(r.axle_count(), t.axle_loads_n.len(), "{:?}", r.spacings_m);
+        for (s, ts) in r.spacings_m.iter().zip(&t.spacings_m) {
+            assert!((s / ts - 1.0).abs() < 0.02, "{:?} vs {:?}", r.spacings_m, t.spacings_m);
+        }
+        assert!((r.speed_mps / t.speed_mps - 1.0).abs() < 0.005, "{}", r.speed_mps);
+        let dt = (r.time_ns - c.time_ns) as f64 / NS_PER_S as f64;
+        assert!((dt - tau_s).abs() < 1e-3, "delay {dt} s vs τ {tau_s} s");
+    }
 }
