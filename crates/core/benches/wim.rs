@@ -5,9 +5,11 @@
 //! articulated 5-axle truck: zero tracking and triggers on all 16 channels × 1024 samples, then
 //! for the event the cross-talk check, FAD axle detection, speed, strain Moses (with the
 //! ghost-axle pass), the free-vibration fit and acceleration Moses. Events per second = 1 / time
-//! per iteration. Target (issue 3): ≥ 2,000 events/s on one core.
+//! per iteration. Target (issue 3): ≥ 2,000 events/s on one core. `event_5_axle_truck_equalised`
+//! is the same with the site declaring its logger's 35 Hz low-pass (`[wim] logger_lowpass`):
+//! each event's FAD pair is then equalised (`signal::equalise`) before the detector.
 
-use bridgewatch_core::config::Site;
+use bridgewatch_core::config::{LoggerLowpass, LowpassKind, Site};
 use bridgewatch_core::model::NS_PER_S;
 use bridgewatch_core::wim::testkit::{self, SynthParams};
 use bridgewatch_core::wim::{WimEngine, WimOutput};
@@ -15,18 +17,37 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn per_event(c: &mut Criterion) {
-    let site = Site::default_site();
+    let mut g = c.benchmark_group("wim");
+    g.throughput(Throughput::Elements(1));
+    let mut declared = Site::default_site();
+    declared.wim.logger_lowpass = Some(LoggerLowpass {
+        kind: LowpassKind::Butterworth,
+        order: 4,
+        cutoff_hz: 35.0,
+    });
+    for (name, site) in [
+        ("event_5_axle_truck", Site::default_site()),
+        ("event_5_axle_truck_equalised", declared),
+    ] {
+        bench_site(&mut g, name, &site);
+    }
+    g.finish();
+}
+
+fn bench_site(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    site: &Site,
+) {
     let t0 = 1_400_000_000 * NS_PER_S;
     let truth = testkit::artic5(0, 1, t0 + 1_200_000_000, 22.0);
-    let blocks = testkit::render(&site, &SynthParams::default(), &[truth], t0, 0, 3);
-    let mut engine = WimEngine::new(&site, None).expect("engine");
+    let blocks = testkit::render(site, &SynthParams::default(), &[truth], t0, 0, 3);
+    let mut engine = WimEngine::new(site, None).expect("engine");
     assert!(
         engine.push_block(&blocks[0]).is_empty(),
         "the first block is idle"
     );
-    let mut g = c.benchmark_group("wim");
-    g.throughput(Throughput::Elements(1));
-    g.bench_function("event_5_axle_truck", |b| {
+    g.bench_function(name, |b| {
         b.iter(|| {
             let mut e = engine.clone();
             let mut n = 0;
@@ -42,7 +63,6 @@ fn per_event(c: &mut Criterion) {
             n
         })
     });
-    g.finish();
 }
 
 criterion_group!(group, per_event);

@@ -25,6 +25,7 @@ pub(crate) use file::SiteFile;
 pub(crate) use monitor::MonitorConfig;
 pub use simulator::SimulatorConfig;
 pub(crate) use wim::WimConfig;
+pub use wim::{LoggerLowpass, LowpassKind};
 
 /// A configuration error: every problem found, each with the field it is about.
 #[derive(Debug, thiserror::Error)]

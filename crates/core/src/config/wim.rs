@@ -434,9 +434,10 @@ mod tests {
                     .to_string()
             ]
         );
-        let bad: WimConfig =
-            toml::from_str("logger_lowpass = { kind = \"butterworth\", order = 0, cutoff_hz = -1.0 }")
-                .unwrap();
+        let bad: WimConfig = toml::from_str(
+            "logger_lowpass = { kind = \"butterworth\", order = 0, cutoff_hz = -1.0 }",
+        )
+        .unwrap();
         assert_eq!(
             bad.validate(512),
             vec![
@@ -451,9 +452,10 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("bessel") && e.contains("butterworth"), "{e}");
-        let e = toml::from_str::<WimConfig>("logger_lowpass = { kind = \"butterworth\", order = 4 }")
-            .unwrap_err()
-            .to_string();
+        let e =
+            toml::from_str::<WimConfig>("logger_lowpass = { kind = \"butterworth\", order = 4 }")
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("cutoff_hz"), "{e}");
         let e = toml::from_str::<WimConfig>(
             "logger_lowpass = { kind = \"butterworth\", order = 4, cutoff_hz = 35.0, q = 1 }",

@@ -253,9 +253,7 @@ impl ButterworthLowpass {
         if !(cutoff_hz > 0.0 && cutoff_hz < 0.5 * fs_hz) {
             return Err(SignalError::InvalidParameter {
                 name: "cutoff_hz",
-                reason: format!(
-                    "need 0 < cut-off < fs/2, got {cutoff_hz} Hz at {fs_hz} Hz"
-                ),
+                reason: format!("need 0 < cut-off < fs/2, got {cutoff_hz} Hz at {fs_hz} Hz"),
             });
         }
         let k = (std::f64::consts::PI * cutoff_hz / fs_hz).tan();
@@ -325,7 +323,8 @@ impl ButterworthLowpass {
             .iter()
             .map(|s| {
                 let (b, a) = (s.b, s.a);
-                (b[1] + 2.0 * b[2]) / (b[0] + b[1] + b[2]) - (a[0] + 2.0 * a[1]) / (1.0 + a[0] + a[1])
+                (b[1] + 2.0 * b[2]) / (b[0] + b[1] + b[2])
+                    - (a[0] + 2.0 * a[1]) / (1.0 + a[0] + a[1])
             })
             .sum()
     }
@@ -486,7 +485,11 @@ mod tests {
         // = 0.45803/0.21812 = 2.0999, gain 1/√(1 + 2.0999⁸) = 0.05136 (≈ −25.8 dB; the analogue
         // filter's 1/√257 = 0.0624 — the warping steepens the digital roll-off).
         let f = ButterworthLowpass::new(4, 35.0, 512.0).unwrap();
-        assert!((f.gain_at(70.0) - 0.05136).abs() < 2e-5, "{}", f.gain_at(70.0));
+        assert!(
+            (f.gain_at(70.0) - 0.05136).abs() < 2e-5,
+            "{}",
+            f.gain_at(70.0)
+        );
         assert!(ButterworthLowpass::new(0, 35.0, 512.0).is_err());
         assert!(ButterworthLowpass::new(9, 35.0, 512.0).is_err());
         assert!(ButterworthLowpass::new(4, 256.0, 512.0).is_err());
@@ -509,7 +512,10 @@ mod tests {
             let df = 1e-3;
             let dphi = (f.response(df).arg() - f.response(-df).arg()) / (2.0 * df);
             let numeric = -dphi * 512.0 / std::f64::consts::TAU;
-            assert!((tau - numeric).abs() < 1e-5, "order {order}: {tau} vs {numeric}");
+            assert!(
+                (tau - numeric).abs() < 1e-5,
+                "order {order}: {tau} vs {numeric}"
+            );
         }
         let f = ButterworthLowpass::new(4, 35.0, 512.0).unwrap();
         assert!((f.dc_group_delay_samples() - 5.9901).abs() < 1e-4);

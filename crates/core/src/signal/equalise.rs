@@ -5,9 +5,9 @@
 //! ring: a positive lobe ~35 ms after every wheel, which the axle detector reads as a ghost axle
 //! 0.8–1.0 m behind it (issue 14). Knowing the filter (the site file declares it), this module
 //! takes it out again, by frequency-domain inverse filtering (Oppenheim & Schafer,
-//! *Discrete-Time Signal Processing*, 3rd ed., §5.2.2 "inverse systems" and §5.4 "all-pass and
-//! minimum-phase": a Butterworth low-pass has all its zeros at z = −1, so its exact inverse does
-//! not exist at Nyquist and must be band-limited):
+//! *Discrete-Time Signal Processing*, 3rd ed., §5.2.2 "inverse systems": a Butterworth low-pass
+//! has all its zeros at z = −1, so its exact inverse does not exist at Nyquist and must be
+//! band-limited):
 //!
 //!   Y(f) = E(f)·X(f),   E(f) = G(f)·e^{−i2πfτ} / B(f),
 //!
@@ -16,7 +16,8 @@
 //! signal s filtered by the logger, x = b ∗ s, the output is y = g ∗ s delayed by τ: the original
 //! signal smoothed by a Gaussian, whose step response erf(·) rises monotonically (a Gaussian
 //! impulse response is positive, so its running integral cannot overshoot — the reason the
-//! Gaussian is the low-pass of choice where ringing must not appear), and delayed by what the
+//! Gaussian is the low-pass of choice where ringing must not appear: Blinchikoff & Zverev,
+//! *Filtering in the Time and Frequency Domains*, 1976), and delayed by what the
 //! logger delays the slow part of every channel by, so the equalised FADs stay in time with the
 //! unequalised weighing channels (their phase is the low-pass's, ≈ −2πfτ below the cut-off).
 //!
@@ -49,6 +50,9 @@ use rustfft::{Fft, FftPlanner, num_complex::Complex64};
 use super::butter::ButterworthLowpass;
 use super::{Result, SignalError, check_finite};
 
+/// A planned transform.
+type Plan = Arc<dyn Fft<f64>>;
+
 /// The level below which the Gaussian may exceed the low-pass's gain (f32 resolution).
 pub const EPSILON: f64 = 1.0 / 16_777_216.0;
 
@@ -60,12 +64,13 @@ pub struct Equaliser {
     sigma_g_hz: f64,
     /// Constant extension at each end, samples (the impulse response's support).
     edge: usize,
-    /// E at bins 0..=n_max/2 of an n_max-point transform.
-    table: Vec<Complex64>,
+    /// E at bins 0..=n_max/2 of an n_max-point transform (shared: an engine clone copies no
+    /// table).
+    table: Arc<[Complex64]>,
     n_max: usize,
     lowpass: ButterworthLowpass,
     /// Forward and inverse transforms for 2^k points, k = 0..=log2(n_max).
-    plans: Vec<(Arc<dyn Fft<f64>>, Arc<dyn Fft<f64>>)>,
+    plans: Vec<(Plan, Plan)>,
 }
 
 impl std::fmt::Debug for Equaliser {
@@ -136,12 +141,12 @@ impl Equaliser {
             tau_samples: tau,
             sigma_g_hz: sigma,
             edge,
-            table: Vec::new(),
+            table: Arc::from(Vec::new()),
             n_max,
             lowpass: lowpass.clone(),
             plans: Vec::new(),
         };
-        eq.table = eq.tabulate(n_max);
+        eq.table = Arc::from(eq.tabulate(n_max));
         let mut planner = FftPlanner::<f64>::new();
         eq.plans = (0..=n_max.trailing_zeros())
             .map(|k| {
@@ -245,7 +250,7 @@ impl Equaliser {
         fwd.process(&mut buf);
         let (tab, stride) = match &table {
             Some(t) => (t.as_slice(), 1),
-            None => (self.table.as_slice(), self.n_max / n),
+            None => (&self.table[..], self.n_max / n),
         };
         for (k, v) in buf.iter_mut().enumerate() {
             let ek = if k <= n / 2 {
@@ -286,7 +291,10 @@ mod tests {
     #[test]
     fn gaussian_width_matches_an_independent_calculation() {
         for (order, want) in [
-            (1, 512.0 * (std::f64::consts::PI * 35.0 / 512.0).tan() / std::f64::consts::PI),
+            (
+                1,
+                512.0 * (std::f64::consts::PI * 35.0 / 512.0).tan() / std::f64::consts::PI,
+            ),
             (2, 38.386730),
             (3, 32.220329),
             (4, 28.040150),
@@ -351,7 +359,10 @@ mod tests {
         let y = eq.apply(&raw).unwrap();
         let over = y.iter().copied().fold(f64::MIN, f64::max) - 1.0;
         let under = y.iter().copied().fold(f64::MAX, f64::min);
-        assert!(over < 1e-6 && under > -1e-6, "overshoot {over}, undershoot {under}");
+        assert!(
+            over < 1e-6 && under > -1e-6,
+            "overshoot {over}, undershoot {under}"
+        );
         // Reference, independent of the transform: the sampled Gaussian impulse response
         // h[m] = exp(−(m − τ)²/(2σ_t²))/(σ_t√(2π)) (σ_t = f_s/(2πσ_G) samples; the DTFT of it is
         // G(f)·e^{−i2πfτ} up to aliases of G(f_s/2) < 10⁻¹⁷) summed over the step directly.
@@ -381,12 +392,8 @@ mod tests {
             .collect();
         let x = lp.filter(&s).unwrap();
         let y = eq.apply(&x).unwrap();
-        let peak_at = |v: &[f64]| {
-            (0..v.len())
-                .max_by(|a, b| v[*a].total_cmp(&v[*b]))
-                .unwrap()
-        };
-        // Raw: the ring after the peak has a clear negative lobe (≈ −2.5 % here).
+        let peak_at = |v: &[f64]| (0..v.len()).max_by(|a, b| v[*a].total_cmp(&v[*b])).unwrap();
+        // Raw: the ring after the peak has a clear negative lobe (below −1 % of the peak).
         let p = peak_at(&x);
         let dip = x[p..p + 60].iter().copied().fold(f64::MAX, f64::min);
         assert!(dip < -0.01, "raw ring {dip}");
@@ -418,9 +425,9 @@ mod tests {
         let yb = eq.apply(&lp.filter(&b).unwrap()).unwrap();
         let tau = eq.delay_samples();
         let g = eq.gaussian(0.013 * 512.0 / std::f64::consts::TAU);
-        for i in 100..800 {
+        for (i, y) in yb.iter().enumerate().take(800).skip(100) {
             let want = g * ((i as f64 - tau) * 0.013).cos() + 2.0;
-            assert!((yb[i] - want).abs() < 1e-6, "i {i}: {} vs {want}", yb[i]);
+            assert!((y - want).abs() < 1e-6, "i {i}: {y} vs {want}");
         }
         assert!(eq.apply_pair(&a, &b[..10]).is_err());
         assert!(eq.apply(&[1.0, f64::NAN]).is_err());

@@ -129,7 +129,10 @@ mod tests {
         // Amplitude over the last 4 blocks (transient gone) vs closed-form gain × 1e-5 / 1e-4.
         let tail = &out[4 * 512..];
         let amp = tail.iter().cloned().fold(0.0f64, |m, x| m.max(x.abs()));
-        let want = ButterworthLowpass::new(4, 35.0, fs).unwrap().closed_form_gain(hz) * 0.1;
+        let want = ButterworthLowpass::new(4, 35.0, fs)
+            .unwrap()
+            .closed_form_gain(hz)
+            * 0.1;
         assert!((amp / want - 1.0).abs() < 0.01, "{amp} vs {want}");
     }
 }

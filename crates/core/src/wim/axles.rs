@@ -550,7 +550,8 @@ mod tests {
             (0..800)
                 .map(|i| {
                     let t = i as f64;
-                    let global = 0.3 * (-(t - 300.0 - shift).powi(2) / (2.0 * 90.0f64.powi(2))).exp();
+                    let global =
+                        0.3 * (-(t - 300.0 - shift).powi(2) / (2.0 * 90.0f64.powi(2))).exp();
                     global
                         + axles
                             .iter()

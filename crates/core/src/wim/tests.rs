@@ -8,7 +8,9 @@ use super::testkit::{self, SynthParams};
 use super::{Calibration, calibrate};
 use crate::config::Site;
 use crate::harness::match_truth;
-use crate::model::{NS_PER_S, RejectReason, VehicleKind, VehicleRecord, VehicleTruth, WarningFlags};
+use crate::model::{
+    NS_PER_S, RejectReason, VehicleKind, VehicleRecord, VehicleTruth, WarningFlags,
+};
 
 const T0: i64 = 1_400_000_000 * NS_PER_S;
 
@@ -702,10 +704,24 @@ fn a_declared_logger_lowpass_is_equalised_out_of_the_fads() {
     let p = SynthParams::default();
     let trucks = [
         testkit::artic5(0, 1, T0 + NS_PER_S, 22.0),
-        testkit::truck(1, VehicleKind::Rigid3, 2, T0 + 5 * NS_PER_S, 25.0, &[7.0, 9.0, 9.0], &[
-            4.5, 1.35,
-        ]),
-        testkit::truck(2, VehicleKind::Rigid2, 1, T0 + 9 * NS_PER_S, 18.0, &[5.0, 8.0], &[4.0]),
+        testkit::truck(
+            1,
+            VehicleKind::Rigid3,
+            2,
+            T0 + 5 * NS_PER_S,
+            25.0,
+            &[7.0, 9.0, 9.0],
+            &[4.5, 1.35],
+        ),
+        testkit::truck(
+            2,
+            VehicleKind::Rigid2,
+            1,
+            T0 + 9 * NS_PER_S,
+            18.0,
+            &[5.0, 8.0],
+            &[4.0],
+        ),
     ];
     let raw = testkit::render(&site, &p, &trucks, T0, 0, 13);
     let filtered = through_logger(&site, &raw);
@@ -722,9 +738,18 @@ fn a_declared_logger_lowpass_is_equalised_out_of_the_fads() {
     for ((r, c), t) in recs.iter().zip(&clean).zip(&trucks) {
         assert_eq!(r.axle_count(), t.axle_loads_n.len(), "{:?}", r.spacings_m);
         for (s, ts) in r.spacings_m.iter().zip(&t.spacings_m) {
-            assert!((s / ts - 1.0).abs() < 0.02, "{:?} vs {:?}", r.spacings_m, t.spacings_m);
+            assert!(
+                (s / ts - 1.0).abs() < 0.02,
+                "{:?} vs {:?}",
+                r.spacings_m,
+                t.spacings_m
+            );
         }
-        assert!((r.speed_mps / t.speed_mps - 1.0).abs() < 0.005, "{}", r.speed_mps);
+        assert!(
+            (r.speed_mps / t.speed_mps - 1.0).abs() < 0.005,
+            "{}",
+            r.speed_mps
+        );
         let dt = (r.time_ns - c.time_ns) as f64 / NS_PER_S as f64;
         assert!((dt - tau_s).abs() < 1e-3, "delay {dt} s vs τ {tau_s} s");
     }
