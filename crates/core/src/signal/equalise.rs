@@ -27,7 +27,7 @@
 //!
 //!   σ_G = min over 0 < f < f_s/2 of f / √(−2 ln max(|B(f)|, ε)),
 //!
-//! found once per site on a fine grid (f_s/2¹⁷ apart) refined by golden section, then
+//! found once per site on a grid f_s/2¹⁵ apart (2¹⁴ points) refined by golden section, then
 //! reduced by 10⁻⁹ relative so that bins between grid points cannot exceed 1. For the
 //! Butterworth |B|² = 1/(1 + (tan(πf/f_s)/K)^{2N}), −2 ln|B| = ln(1 + r^{2N}): for order 4 at
 //! 35 Hz, 512 Hz, σ_G = 28.040 Hz (minimum at 58.2 Hz), i.e. a Gaussian of 5.68 ms (2.91
@@ -94,7 +94,7 @@ fn width_bound(lp: &ButterworthLowpass, f: f64) -> f64 {
 /// σ_G of the module docs: grid minimum refined by golden section, less 10⁻⁹ relative.
 fn sigma_g(lp: &ButterworthLowpass) -> f64 {
     let nyq = 0.5 * lp.fs_hz();
-    let m = 1usize << 17;
+    let m = 1usize << 14;
     let df = nyq / m as f64;
     let (mut best, mut at) = (f64::INFINITY, 1usize);
     for i in 1..m {
