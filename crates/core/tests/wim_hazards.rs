@@ -37,7 +37,9 @@ fn hazards() -> Config {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/hazards.toml");
     let mut c = Config::load(path).expect("config/hazards.toml");
     if std::env::var("BW_NO_AA").is_ok() {
+        // The logger's filter off, and the site no longer declares it.
         c.simulator.hazards.antialias = None;
+        c.site.wim.logger_lowpass = None;
     }
     c
 }
