@@ -23,7 +23,7 @@ use super::freevib::{self, FreeVibrationParams};
 use super::il::{InfluenceLine, lane_s, theoretical_strain};
 use super::offset::{NoiseTracker, ZeroState, ZeroTracker};
 use super::speed::{self, Speed, SpeedParams};
-use super::split::{LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
+use super::split::{FlatWindow, LaneTrigger, SampleRing, TriggerEvent, TriggerParams};
 use super::transverse::{self, LaneWeights};
 use super::weigh::{self, GhostRule, LayoutParams, MosesParams, StrainSetup, StrainWeighing};
 use super::{Reject, WimError};
@@ -49,6 +49,9 @@ pub enum WimOutput {
 struct LaneState {
     lane: Lane,
     trigger: LaneTrigger,
+    /// Short means of the lane's trigger sum: the release that does not need the zero level
+    /// (`super::split::FlatWindow`).
+    flat: FlatWindow,
     noise: NoiseTracker,
     /// The channels of the lane's response and their weights (`super::transverse`: 1 each for
     /// a plain sum, a row of the separation for gauges shared with other lanes).
@@ -167,6 +170,7 @@ impl LaneState {
         Ok(Self {
             lane: lane.clone(),
             trigger: LaneTrigger::default(),
+            flat: FlatWindow::new(1),
             noise: NoiseTracker::new(cfg.offset_time_constant_s, fs),
             weigh_idx,
             weigh_w: weights.weights,
@@ -275,6 +279,10 @@ impl WimEngine {
             lag_range: (1, (fs * 3.0) as usize),
         };
         let cap = (trig.max_len + trig.pre + trig.post) as usize + 2 * site.block_samples + 16;
+        let mut lanes = lanes;
+        for ls in &mut lanes {
+            ls.flat = FlatWindow::new(trig.min_idle);
+        }
         Ok(Self {
             ring: SampleRing::new(site.channels.len(), cap),
             zero: ZeroTracker::new(site.channels.len(), cfg.offset_time_constant_s, fs),
@@ -556,8 +564,9 @@ impl WimEngine {
     }
 
     /// Sample by sample over the conditioned block (`n` samples per channel): the ring, the
-    /// lanes' trigger sums and triggers, (while no lane is active) the zero levels and the idle
-    /// noise, and the events that close. The ring is written ahead of the walk, at most one
+    /// lanes' trigger sums, triggers and flat windows, (while no lane is active) the zero levels
+    /// and the idle noise, and the events that close (on a flat window: released together and
+    /// the lanes re-levelled, [`Self::close_flat`]). The ring is written ahead of the walk, at most one
     /// nominal block at a time (its capacity holds two blocks beyond the longest event, so no
     /// sample an event can still need is lost).
     fn walk(&mut self, n: usize, out: &mut Vec<WimOutput>) {
@@ -575,12 +584,19 @@ impl WimEngine {
                 }
             }
             self.ring.advance();
-            let (any_active, closed) = self.step_triggers(&vals, n, i, base + i as u64, &mut sums);
-            if !any_active {
+            let idx = base + i as u64;
+            let (any_active, closed, flat) = self.step_triggers(&vals, n, i, idx, &mut sums);
+            if !any_active && flat.is_none() {
+                // (A flat release's sample is not tracked: its sums are against the old levels.)
                 self.track_idle(&vals[i..], n, &sums);
             }
-            for (k, e) in closed {
-                out.extend(self.close(k, e));
+            match flat {
+                Some(window) => self.close_flat(window, idx + 1, closed, out),
+                None => {
+                    for (k, e) in closed {
+                        out.extend(self.close(k, e));
+                    }
+                }
             }
         }
         // Kept empty between blocks (an engine clone copies no stale samples).
@@ -591,8 +607,10 @@ impl WimEngine {
     }
 
     /// split: every lane's trigger sum at sample `i` of the block (global index `idx`) into
-    /// `sums`, its trigger stepped; whether any lane is active, and the lanes whose trigger
-    /// closed or overflowed an event.
+    /// `sums`, its trigger stepped and its flat window fed; whether any lane is active, the
+    /// lanes whose trigger closed or overflowed an event, and the flat window `[start, idx]`
+    /// when every lane's sum was flat over it with an event open (each released at its start:
+    /// [`Self::release_on_flat`]).
     fn step_triggers(
         &mut self,
         vals: &[f32],
@@ -600,9 +618,14 @@ impl WimEngine {
         i: usize,
         idx: u64,
         sums: &mut Vec<f64>,
-    ) -> (bool, Vec<(usize, TriggerEvent)>) {
+    ) -> (bool, Vec<(usize, TriggerEvent)>, Option<u64>) {
         let mut any_active = false;
         let mut closed = Vec::new();
+        // The flat test runs when the lanes' chunks complete (together: they are aligned on
+        // the global index); `all_flat` holds while every lane so far is flat.
+        let mut chunk_done = false;
+        let mut all_flat = true;
+        let mut window = 0;
         sums.clear();
         for (k, ls) in self.lanes.iter_mut().enumerate() {
             let mut sum = 0.0;
@@ -625,9 +648,50 @@ impl WimEngine {
                 e => closed.push((k, e)),
             }
             any_active |= ls.trigger.is_active();
+            if ls.flat.push(idx, sum) {
+                chunk_done = true;
+                if all_flat {
+                    match ls.flat.flat(self.trig.release_ratio * on, on) {
+                        Some((start, _)) => window = start,
+                        None => all_flat = false,
+                    }
+                }
+            }
             sums.push(sum);
         }
-        (any_active, closed)
+        let flat = (any_active && chunk_done && all_flat)
+            .then(|| self.release_on_flat(window, idx + 1, &mut closed))
+            .flatten();
+        (any_active && flat.is_none(), closed, flat)
+    }
+
+    /// split, the release that does not need the zero levels: every lane's sum has been flat
+    /// (chunk means within the release band) and below its trigger level over `[window, now)`.
+    /// A moving vehicle changes a lane's sum by far more than the band over `min_idle`, on its
+    /// own lane and (cross-talk) on the neighbouring one; a vehicle standing on the bridge
+    /// holds its lane's sum above the trigger level — so the bridge is empty, whatever the
+    /// levels say. Every open event is released at `window` (`closed` gets them) and the
+    /// window's start is returned; `None`, and nothing released, when an event triggered
+    /// inside the window (a vehicle may be arriving).
+    fn release_on_flat(
+        &mut self,
+        window: u64,
+        now: u64,
+        closed: &mut Vec<(usize, TriggerEvent)>,
+    ) -> Option<u64> {
+        if self
+            .lanes
+            .iter()
+            .any(|l| l.trigger.triggered_at().is_some_and(|t| t >= window))
+        {
+            return None;
+        }
+        for (k, ls) in self.lanes.iter_mut().enumerate() {
+            if let Some(e) = ls.trigger.release_at(window, now, &self.trig) {
+                closed.push((k, e));
+            }
+        }
+        Some(window)
     }
 
     /// offset: an idle sample (`column[ci·n]` of each channel) updates the zero levels, the
@@ -664,6 +728,59 @@ impl WimEngine {
                 out
             }
             TriggerEvent::None => Vec::new(),
+        }
+    }
+
+    /// offset at a flat release over `[window, now)` (`release_on_flat`): the events released
+    /// there (and any other that closed on this sample) are cut and weighed with the levels the
+    /// trigger saw, as every event is; then each lane's weighing and FAD channels are re-levelled
+    /// to their means over the window, the empty bridge's level now. (Taking the levels' change
+    /// over the frozen stretch off the events as a linear ramp was tried: on the hazard test,
+    /// seeds 71/72 and 91/92, it moved the gross-weight std by < 0.03 points and the axle count
+    /// by one truck the wrong way — not kept.)
+    fn close_flat(
+        &mut self,
+        window: u64,
+        now: u64,
+        closed: Vec<(usize, TriggerEvent)>,
+        out: &mut Vec<WimOutput>,
+    ) {
+        // The lanes are released together: each event's cross-talk check must see the others
+        // (an echo of the other lane's truck is dropped, not weighed), as it sees an event that
+        // closed earlier or is still open.
+        let oldest = self.ring.oldest();
+        for (k, e) in &closed {
+            if let TriggerEvent::Closed { start, end } = *e {
+                self.lanes[*k].last_event = Some((start.max(oldest), end));
+            }
+        }
+        tracing::debug!(
+            window,
+            events = closed.len(),
+            "events released on a flat window, lanes re-levelled"
+        );
+        for (k, e) in closed {
+            out.extend(self.close(k, e));
+        }
+        let mut chans: Vec<usize> = self
+            .lanes
+            .iter()
+            .flat_map(|l| l.weigh_idx.iter().chain(&l.fad_idx).copied())
+            .collect();
+        chans.sort_unstable();
+        chans.dedup();
+        let mut buf = Vec::new();
+        for ci in chans {
+            if !self.ring.extract_into(ci, window, now, &mut buf) {
+                continue;
+            }
+            let (sum, count) = buf
+                .iter()
+                .filter(|x| x.is_finite())
+                .fold((0.0, 0usize), |(s, c), x| (s + x, c + 1));
+            if count > 0 {
+                self.zero.relevel(ci, sum / count as f64);
+            }
         }
     }
 
@@ -1161,6 +1278,7 @@ impl WimEngine {
                 .max(f64::MIN_POSITIVE);
             ls.fits = FitHistory::from_state((*sum, *count));
             ls.trigger.reset();
+            ls.flat = FlatWindow::new(self.trig.min_idle);
             ls.last_event = None;
         }
         self.ring.reset(s.next_index);

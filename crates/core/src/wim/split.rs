@@ -5,6 +5,17 @@
 //! has stayed below the lower release level for the minimum idle time; pre- and post-trigger
 //! margins are kept. Samples live in a ring that spans block boundaries, addressed by a global
 //! sample index, so an event can start in one block and end several blocks later.
+//!
+//! The release level is absolute: it holds only while the lane's zero level is right, and the
+//! zero is tracked only while the bridge is empty. In dense traffic the gauges drift while the
+//! levels are frozen, the empty bridge then reads above the release level and the event would
+//! run to `max_len` (issue 14: 132 `too_long` rejects in 3 h of the hazard simulator, most of
+//! them holding 0–3 trucks). So each lane also keeps short means of its trigger sum
+//! ([`FlatWindow`]): when the last `min_idle` worth of them is flat (their range within the
+//! release band) and below the trigger level, the bridge is empty again whatever the zero says —
+//! a moving vehicle changes the sum by far more than the band within `min_idle`, a standing one
+//! holds it above the trigger level — and the engine releases the event at the window's start
+//! ([`LaneTrigger::release_at`]) and re-levels the lanes to the window's means.
 
 /// Trigger parameters in samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +59,27 @@ impl LaneTrigger {
         self.active = None;
     }
 
+    /// First sample above the trigger level of the running event, if any.
+    pub fn triggered_at(&self) -> Option<u64> {
+        self.active.map(|(s, _)| s)
+    }
+
+    /// Close the running event as if its sum had gone below the release level at
+    /// `release` (> the trigger sample) and stayed there: `[start − pre, release + post)`,
+    /// the end clamped to `now` (one past the latest sample walked). `None`, and nothing
+    /// changed, when no event runs or it triggered at or after `release`.
+    pub fn release_at(&mut self, release: u64, now: u64, p: &TriggerParams) -> Option<TriggerEvent> {
+        let (start, _) = self.active?;
+        if release <= start {
+            return None;
+        }
+        self.active = None;
+        Some(TriggerEvent::Closed {
+            start: start.saturating_sub(p.pre),
+            end: (release + p.post).min(now),
+        })
+    }
+
     /// Feed sample `idx` of value `x` with trigger level `on` (> 0).
     #[inline]
     pub fn step(&mut self, idx: u64, x: f64, on: f64, p: &TriggerParams) -> TriggerEvent {
@@ -79,6 +111,115 @@ impl LaneTrigger {
                 TriggerEvent::None
             }
         }
+    }
+}
+
+/// Chunk means per flat window: the window is `FLAT_CHUNKS` chunks of `min_idle / FLAT_CHUNKS`
+/// samples (16 samples, 31 ms, at 512 Hz and the default 0.25 s).
+pub const FLAT_CHUNKS: usize = 8;
+
+/// One lane's short means of its trigger sum, chunks aligned on the global sample index, and
+/// the test of [`Self::flat`]: is the last window of `FLAT_CHUNKS` consecutive chunks flat?
+///
+/// A discontinuity of the index (the first sample, a gap, a restart) drops the chunk it falls
+/// in and starts the run again, so its state never needs saving: a window always lies in
+/// samples walked since the last discontinuity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlatWindow {
+    /// Chunk length, samples (≥ 1).
+    len: u64,
+    /// The index expected next (a different one is a discontinuity).
+    next: u64,
+    /// Position in the chunk being summed, its sum, and whether it began before the last
+    /// discontinuity (then it is dropped).
+    pos: u64,
+    acc: f64,
+    top: f64,
+    partial: bool,
+    /// The latest chunks' means and highest samples, rings; `head` is the slot the next one
+    /// goes in.
+    means: [f64; FLAT_CHUNKS],
+    tops: [f64; FLAT_CHUNKS],
+    head: usize,
+    /// Consecutive complete chunks in `means` (≤ `FLAT_CHUNKS`).
+    run: usize,
+}
+
+impl FlatWindow {
+    /// Chunks of `min_idle / FLAT_CHUNKS` samples (at least 1).
+    pub fn new(min_idle: u64) -> Self {
+        Self {
+            len: (min_idle / FLAT_CHUNKS as u64).max(1),
+            next: u64::MAX,
+            pos: 0,
+            acc: 0.0,
+            top: f64::NEG_INFINITY,
+            partial: true,
+            means: [0.0; FLAT_CHUNKS],
+            tops: [0.0; FLAT_CHUNKS],
+            head: 0,
+            run: 0,
+        }
+    }
+
+    /// Samples in the window.
+    pub fn window_len(&self) -> u64 {
+        self.len * FLAT_CHUNKS as u64
+    }
+
+    /// Feed sample `idx` of the trigger sum; `true` when it completed a chunk.
+    #[inline]
+    pub fn push(&mut self, idx: u64, x: f64) -> bool {
+        if idx != self.next {
+            // One division per discontinuity, none per sample.
+            self.pos = idx % self.len;
+            self.acc = 0.0;
+            self.top = f64::NEG_INFINITY;
+            self.partial = self.pos != 0;
+            self.run = 0;
+        }
+        self.next = idx.wrapping_add(1);
+        self.acc += x;
+        self.top = self.top.max(x);
+        self.pos += 1;
+        if self.pos < self.len {
+            return false;
+        }
+        if self.partial {
+            self.run = 0;
+        } else {
+            self.means[self.head] = self.acc / self.len as f64;
+            self.tops[self.head] = self.top;
+            self.head = (self.head + 1) % FLAT_CHUNKS;
+            self.run = (self.run + 1).min(FLAT_CHUNKS);
+        }
+        self.pos = 0;
+        self.acc = 0.0;
+        self.top = f64::NEG_INFINITY;
+        self.partial = false;
+        true
+    }
+
+    /// The window of the last `FLAT_CHUNKS` chunks, `(first sample, mean of the sum)`, when it
+    /// is complete, its chunk means lie within `band` of each other, no sample in it rises more
+    /// than `band` above its mean (the release rule measured from the window's own level: a
+    /// short excursion, a wheel at the span's end, is not averaged away), and its mean is below
+    /// `below`. Call it when [`Self::push`] has just completed a chunk.
+    pub fn flat(&self, band: f64, below: f64) -> Option<(u64, f64)> {
+        if self.run < FLAT_CHUNKS {
+            return None;
+        }
+        let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+        for m in self.means {
+            lo = lo.min(m);
+            hi = hi.max(m);
+            sum += m;
+        }
+        let top = self.tops.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b));
+        let mean = sum / FLAT_CHUNKS as f64;
+        // A NaN mean fails the last test.
+        (hi - lo <= band && top - mean <= band && mean < below)
+            .then(|| (self.next - self.window_len(), mean))
     }
 }
 
