@@ -68,7 +68,12 @@ impl LaneTrigger {
     /// `release` (> the trigger sample) and stayed there: `[start − pre, release + post)`,
     /// the end clamped to `now` (one past the latest sample walked). `None`, and nothing
     /// changed, when no event runs or it triggered at or after `release`.
-    pub fn release_at(&mut self, release: u64, now: u64, p: &TriggerParams) -> Option<TriggerEvent> {
+    pub fn release_at(
+        &mut self,
+        release: u64,
+        now: u64,
+        p: &TriggerParams,
+    ) -> Option<TriggerEvent> {
         let (start, _) = self.active?;
         if release <= start {
             return None;
@@ -414,6 +419,211 @@ mod tests {
             .filter(|e| *e != TriggerEvent::None)
             .collect();
         assert_eq!(r[0], TriggerEvent::TooLong { start: 0, end: 51 });
+    }
+
+    /// `P` with a 16-sample minimum idle: flat windows of 8 chunks of 2 samples.
+    const P16: TriggerParams = TriggerParams { min_idle: 16, ..P };
+
+    /// The old rule alone and with the flat window on `x(i)` (trigger level 1, release 0.5,
+    /// band 0.5), for `n` samples: what each reports, with the sample index it reported at.
+    fn both_rules(
+        n: u64,
+        x: impl Fn(u64) -> f64,
+    ) -> (Vec<(u64, TriggerEvent)>, Vec<(u64, TriggerEvent)>) {
+        let p = TriggerParams {
+            max_len: 200,
+            ..P16
+        };
+        let (mut old, mut new) = (LaneTrigger::default(), LaneTrigger::default());
+        let mut flat = FlatWindow::new(p.min_idle);
+        let (mut a, mut b) = (vec![], vec![]);
+        for i in 0..n {
+            let v = x(i);
+            let e = old.step(i, v, 1.0, &p);
+            if e != TriggerEvent::None {
+                a.push((i, e));
+            }
+            let mut e = new.step(i, v, 1.0, &p);
+            if flat.push(i, v)
+                && let Some((w, _)) = flat.flat(0.5, 1.0)
+                && let Some(r) = new.release_at(w, i + 1, &p)
+            {
+                e = r;
+            }
+            if e != TriggerEvent::None {
+                b.push((i, e));
+            }
+        }
+        (a, b)
+    }
+
+    #[test]
+    fn a_drifted_level_is_released_on_the_flat_window_where_the_release_level_is_stuck() {
+        // 0 until 100, a vehicle (2.0) on 100..150, then the empty bridge at 0.7 — above the
+        // release level 0.5, below the trigger level 1: the zero level drifted while frozen.
+        // The release level never lets go: too long at max_len, [100 − 5, 301) at sample 301.
+        // The flat window: chunks of 2 aligned on even indices, the first wholly at 0.7 is
+        // [150, 152), the window [150, 166) completes at sample 165 → released at 150:
+        // [100 − 5, 150 + 7) = [95, 157).
+        let x = |i: u64| match i {
+            100..150 => 2.0,
+            150.. => 0.7,
+            _ => 0.0,
+        };
+        let (old, new) = both_rules(400, x);
+        assert_eq!(
+            old,
+            vec![(
+                301,
+                TriggerEvent::TooLong {
+                    start: 95,
+                    end: 301
+                }
+            )]
+        );
+        assert_eq!(
+            new,
+            vec![(
+                165,
+                TriggerEvent::Closed {
+                    start: 95,
+                    end: 157
+                }
+            )]
+        );
+        // With the level right (0 after the vehicle) both rules close the same event at the
+        // same sample: the release level first ([95, 157) at 149 + 16 = 165 as well: the old
+        // rule's idle count ends on the sample the window completes; the old one is reported).
+        let x0 = |i: u64| if (100..150).contains(&i) { 2.0 } else { 0.0 };
+        let (old, new) = both_rules(400, x0);
+        assert_eq!(
+            old,
+            vec![(
+                165,
+                TriggerEvent::Closed {
+                    start: 95,
+                    end: 157
+                }
+            )]
+        );
+        assert_eq!(new, old);
+    }
+
+    #[test]
+    fn a_standing_load_a_spike_or_a_moving_response_is_not_flat() {
+        // Standing above the trigger level (a vehicle stopped on the bridge: 1.2 > 1): never
+        // released by either rule; too long at max_len.
+        let (_, new) = both_rules(400, |i| if i >= 100 { 1.2 } else { 0.0 });
+        assert_eq!(
+            new,
+            vec![(
+                301,
+                TriggerEvent::TooLong {
+                    start: 95,
+                    end: 301
+                }
+            )]
+        );
+        // Spikes every 8 samples on a 0.3 level after the vehicle, below the trigger level and
+        // above the release level (the old rule never lets go). 0.65 high: every window holds
+        // two, its mean 0.3 + 2·0.65/16 = 0.381, top 0.95 − 0.381 = 0.569 above the band 0.5
+        // (its chunk means, 0.3 and 0.625, within it) — not flat, too long. 0.4 high: top
+        // 0.7 − 0.35 = 0.35 within the band — released on the first window, [95, 157) at 165.
+        let spikes = |h: f64| {
+            move |i: u64| match i {
+                100..150 => 2.0,
+                150.. if i % 8 == 0 => 0.3 + h,
+                150.. => 0.3,
+                _ => 0.0,
+            }
+        };
+        let (old, new) = both_rules(400, spikes(0.65));
+        assert_eq!(
+            old,
+            vec![(
+                301,
+                TriggerEvent::TooLong {
+                    start: 95,
+                    end: 301
+                }
+            )]
+        );
+        assert_eq!(new, old);
+        let (old, new) = both_rules(400, spikes(0.4));
+        assert_eq!(
+            old,
+            vec![(
+                301,
+                TriggerEvent::TooLong {
+                    start: 95,
+                    end: 301
+                }
+            )]
+        );
+        assert_eq!(
+            new,
+            vec![(
+                165,
+                TriggerEvent::Closed {
+                    start: 95,
+                    end: 157
+                }
+            )]
+        );
+        // A response moving by 0.05 a sample (a vehicle entering or leaving): chunk means 0.7
+        // apart across the window, never flat while it stays below the trigger level.
+        let mut f = FlatWindow::new(16);
+        for i in 0..16 {
+            f.push(i, 0.05 * i as f64);
+        }
+        assert_eq!(f.flat(0.5, 1.0), None);
+        // The same values constant: flat, window [0, 16), its mean.
+        let mut f = FlatWindow::new(16);
+        for i in 0..16 {
+            f.push(i, 0.3);
+        }
+        assert_eq!(f.flat(0.5, 1.0), Some((0, 0.3)));
+    }
+
+    #[test]
+    fn a_discontinuity_drops_its_chunk_and_starts_the_window_again() {
+        // Chunks of 2: samples 0..9, then a jump to 21 (a gap): the chunk [20, 22) began before
+        // it and is dropped, the window needs 8 whole chunks after it: [22, 38), complete at 37.
+        let mut f = FlatWindow::new(16);
+        assert_eq!(f.window_len(), 16);
+        let mut first = None;
+        for i in (0..10).chain(21..60) {
+            if f.push(i, 0.1) && first.is_none() {
+                first = f.flat(0.5, 1.0).map(|(w, _)| (i, w));
+            }
+        }
+        assert_eq!(first, Some((37, 22)));
+        // A NaN sum in a chunk: its mean is NaN, no window holding it is flat.
+        let mut f = FlatWindow::new(16);
+        for i in 0..16 {
+            f.push(i, if i == 5 { f64::NAN } else { 0.1 });
+        }
+        assert_eq!(f.flat(0.5, 1.0), None);
+    }
+
+    #[test]
+    fn release_at_needs_an_event_triggered_before_the_window() {
+        let mut t = LaneTrigger::default();
+        assert_eq!(t.release_at(10, 20, &P16), None);
+        t.step(50, 2.0, 1.0, &P16);
+        assert_eq!(t.triggered_at(), Some(50));
+        assert_eq!(
+            t.release_at(50, 70, &P16),
+            None,
+            "triggered inside the window"
+        );
+        assert!(t.is_active());
+        // The end clamps to the samples walked: 51 + 7 = 58 > 56.
+        assert_eq!(
+            t.release_at(51, 56, &P16),
+            Some(TriggerEvent::Closed { start: 45, end: 56 })
+        );
+        assert!(!t.is_active());
     }
 
     #[test]

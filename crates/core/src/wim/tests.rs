@@ -665,3 +665,308 @@ fn after_a_long_gap_the_zero_levels_restart_from_the_new_run() {
         plain[1].strain.gvw_n
     );
 }
+
+// ---- The flat-window release under gauge drift (issue 14, `wim::split::FlatWindow`) ----
+
+/// Blocks of the synthetic deck as `testkit::render` makes them (its per-channel offsets and
+/// white noise, the same seeded noise sample for sample), with channel `ci`'s noise-free strain
+/// at time `t` (ns) from `strain(ci, t)`: a truck that stops, a gauge that drifts.
+fn render_with(
+    site: &Site,
+    p: &SynthParams,
+    n_blocks: usize,
+    strain: impl Fn(usize, i64) -> f64,
+) -> Vec<crate::model::Block> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(p.seed);
+    let noise = Normal::new(0.0, p.noise_strain).unwrap();
+    let n = site.block_samples;
+    let dt_ns = NS_PER_S / i64::from(site.sample_rate_hz);
+    (0..n_blocks)
+        .map(|b| {
+            let t0 = T0 + (b * n) as i64 * dt_ns;
+            let channels = (0..site.channels.len())
+                .map(|ci| {
+                    let off = p.offset_strain * (ci as f64 - 8.0);
+                    let samples = (0..n)
+                        .map(|i| {
+                            let t = t0 + i as i64 * dt_ns;
+                            (strain(ci, t) + off + noise.sample(&mut rng)) as f32
+                        })
+                        .collect();
+                    crate::model::ChannelSamples::all_valid(site.channels[ci].id, samples)
+                })
+                .collect();
+            crate::model::Block {
+                seq: b as u64,
+                start_ns: t0,
+                sample_rate_hz: site.sample_rate_hz,
+                channels,
+                temperature_c: Some(20.0),
+                temperature_age_s: Some(10.0),
+            }
+        })
+        .collect()
+}
+
+/// `run`, with every channel's zero level after each block.
+fn run_levels(
+    site: &Site,
+    blocks: &[crate::model::Block],
+) -> (
+    Vec<VehicleRecord>,
+    Vec<crate::model::RejectedEvent>,
+    Vec<Vec<f64>>,
+) {
+    let mut e = WimEngine::new(site, None).unwrap();
+    let (mut recs, mut rej, mut levels) = (vec![], vec![], vec![]);
+    let mut take = |out: Vec<WimOutput>| {
+        for o in out {
+            match o {
+                WimOutput::Vehicle { record, .. } => recs.push(*record),
+                WimOutput::Rejected(r) => rej.push(r),
+            }
+        }
+    };
+    for b in blocks {
+        take(e.push_block(b));
+        let z = e.zero_state().zero;
+        levels.push((0..site.channels.len()).map(|ci| z.baseline(ci)).collect());
+    }
+    take(e.flush());
+    (recs, rej, levels)
+}
+
+/// Time `t` of a truck that stands still for `dur_ns` from `stop_ns` on: the time its motion
+/// has reached.
+fn stopped(t: i64, stop_ns: i64, dur_ns: i64) -> i64 {
+    if t < stop_ns {
+        t
+    } else if t < stop_ns + dur_ns {
+        stop_ns
+    } else {
+        t - dur_ns
+    }
+}
+
+/// The lane-1 weighing and FAD channels' indices.
+fn lane1_channels(site: &Site) -> Vec<usize> {
+    let l = &site.lanes[0];
+    l.weighing_channels
+        .iter()
+        .chain(&l.fad_channels)
+        .map(|c| site.channel_index(*c).unwrap())
+        .collect()
+}
+
+#[test]
+fn gauge_drift_during_an_event_is_released_on_the_flat_window_and_re_levelled() {
+    // Six lane-1 trucks 4 s apart. While the first is on the bridge (the zero levels frozen),
+    // every lane-1 weighing and FAD gauge drifts by +0.5 µε (a ramp over 0.4 s, then it stays).
+    // The lane's sum of 6 gauges then reads the empty bridge at 3.0 µε: above its release level
+    // and below its trigger level (σ of the sum √6 · 0.2 = 0.49 µε → trigger 8σ = 3.9 µε,
+    // release 2.0 µε). The release level alone never lets go: the event runs to 8 s (`too_long`,
+    // trucks 2 and 3 lost) and the next is too long again (the re-levelling of a second
+    // too-long event; trucks 4 and 5 lost). The flat window releases the first event when the
+    // truck has left and re-levels the gauges: every truck weighed, none rejected.
+    // Reference: the same trucks and noise without the drift. Trucks 2–6 weigh as there within
+    // 0.5 % (the re-levelled zero is the window's mean, 128 samples: ±0.02 µε a gauge against a
+    // sum of tens of µε) and arrive within 1 ms; the re-levelled gauges sit 0.5 µε above the
+    // reference's levels within 0.05 µε (2.5 σ of the window mean), the others within 0.05 µε.
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let trucks = testkit::traffic(6, T0 + NS_PER_S, 4.0, 3);
+    let drifted = lane1_channels(&site);
+    let t1 = trucks[0].arrival_ns + 100_000_000;
+    let ramp_ns = 400_000_000;
+    let drift = |ci: usize, t: i64| {
+        if drifted.contains(&ci) {
+            0.5e-6 * ((t - t1) as f64 / ramp_ns as f64).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    let n_blocks = 26;
+    let plain = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(&site, &p, ci, t, &trucks)
+    });
+    let with_drift = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(&site, &p, ci, t, &trucks) + drift(ci, t)
+    });
+    let (ref_recs, ref_rej, ref_levels) = run_levels(&site, &plain);
+    let (recs, rej, levels) = run_levels(&site, &with_drift);
+    // The rejects are the reference's (two lane-2 echoes of the synthetic deck that its
+    // cross-talk test does not catch): none too long, none added.
+    let key = |r: &crate::model::RejectedEvent| (r.lane, r.reason, r.start_ns / 1_000_000);
+    assert_eq!(
+        rej.iter().map(key).collect::<Vec<_>>(),
+        ref_rej.iter().map(key).collect::<Vec<_>>(),
+        "{rej:?}"
+    );
+    assert!(rej.iter().all(|r| r.reason != RejectReason::TooLong));
+    assert_eq!(ref_recs.len(), 6);
+    assert_eq!(recs.len(), 6);
+    for (k, ((r, q), t)) in recs.iter().zip(&ref_recs).zip(&trucks).enumerate() {
+        assert_eq!(r.axle_count(), t.axle_loads_n.len(), "truck {k}");
+        if k > 0 {
+            let d = r.strain.gvw_n / q.strain.gvw_n - 1.0;
+            assert!(
+                d.abs() < 0.005,
+                "truck {k}: GVW {d:+.4} against the reference"
+            );
+            assert!((r.time_ns - q.time_ns).abs() < 1_000_000, "truck {k}");
+        }
+    }
+    // After the last truck (block 25: the stream is idle again).
+    let (now, reference) = (&levels[n_blocks - 1], &ref_levels[n_blocks - 1]);
+    for ci in 0..site.channels.len() {
+        let step = if drifted.contains(&ci) { 0.5e-6 } else { 0.0 };
+        let d = now[ci] - reference[ci] - step;
+        assert!(d.abs() < 0.05e-6, "channel {ci}: {d:e}");
+    }
+}
+
+#[test]
+fn a_truck_standing_on_the_bridge_is_not_zeroed() {
+    // A 16 t 2-axle truck stops for 3 s with both axles on the span (front axle at 5 m), then
+    // drives on; an artic follows 8 s after it arrived. Standing, the lane's sum is flat but far
+    // above its trigger level, so no flat window releases it and no gauge is re-levelled to its
+    // load. Reference: the same stream without the standing truck. After every block each
+    // channel's zero level is the reference's within 0.05 µε (the re-levelling would move the
+    // lane's gauges by their share of the truck's strain, tens of µε), and the artic weighs as
+    // there within 0.5 %.
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let stand = testkit::truck(
+        0,
+        crate::model::VehicleKind::Rigid2,
+        1,
+        T0 + NS_PER_S,
+        20.0,
+        &[6.0, 10.0],
+        &[4.5],
+    );
+    let artic = testkit::artic5(1, 1, T0 + 9 * NS_PER_S, 22.0);
+    let stop = stand.arrival_ns + 250_000_000; // 5 m at 20 m/s
+    let dur = 3 * NS_PER_S;
+    let n_blocks = 12;
+    let only_artic = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(&site, &p, ci, t, std::slice::from_ref(&artic))
+    });
+    let both = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(
+            &site,
+            &p,
+            ci,
+            stopped(t, stop, dur),
+            std::slice::from_ref(&stand),
+        ) + testkit::strain_at(&site, &p, ci, t, std::slice::from_ref(&artic))
+    });
+    let (ref_recs, _, ref_levels) = run_levels(&site, &only_artic);
+    let (recs, _, levels) = run_levels(&site, &both);
+    for (b, (now, reference)) in levels.iter().zip(&ref_levels).enumerate() {
+        for ci in 0..site.channels.len() {
+            let d = now[ci] - reference[ci];
+            assert!(d.abs() < 0.05e-6, "block {b} channel {ci}: {d:e}");
+        }
+    }
+    let r = recs
+        .iter()
+        .find(|r| (r.time_ns - artic.arrival_ns).abs() < 3_000_000)
+        .expect("the artic weighed");
+    assert_eq!(ref_recs.len(), 1);
+    assert_eq!(r.axle_count(), 5);
+    let d = r.strain.gvw_n / ref_recs[0].strain.gvw_n - 1.0;
+    assert!(d.abs() < 0.005, "artic GVW {d:+.4} against the reference");
+}
+
+#[test]
+fn a_flat_cross_talk_of_a_truck_standing_in_the_other_lane_does_not_re_level() {
+    // A light vehicle stands for 3 s in lane 2 (both axles on the span); its cross-talk holds
+    // lane 1's sum flat at 3.0 µε — above lane 1's release level and below its trigger level
+    // (σ of the sum 0.49 µε: 2.0 and 3.9 µε), where a lane-1-only flat window would release
+    // lane 1 and re-level its gauges to the other lane's load. A lane-1 truck passes during the
+    // standstill, so lane 1 has an event open over that flat stretch. The flat release needs
+    // every lane flat and below its own trigger level: lane 2's sum, with its own truck
+    // standing on it, is far above its own. Reference: the same stream without the standing
+    // vehicle. After every block each channel's zero level is the reference's within
+    // 0.05 µε (re-levelled to the cross-talk, lane 1's gauges would sit 0.5 µε off on average),
+    // and a lane-1 artic 1.5 s after the standstill weighs as there within 0.5 %.
+    let site = Site::default_site();
+    let p = SynthParams::default();
+    let unit = testkit::truck(
+        0,
+        crate::model::VehicleKind::Rigid2,
+        2,
+        T0 + NS_PER_S,
+        20.0,
+        &[1.0, 1.0],
+        &[3.0],
+    );
+    let stop = unit.arrival_ns + 225_000_000; // front axle at 4.5 m, rear at 1.5 m
+    let dur = 3 * NS_PER_S;
+    // Scale the standing vehicle so its noise-free lane-1 sum is 3.0 µε.
+    let lane_sum = |lane: usize, truck: &VehicleTruth| -> f64 {
+        site.lanes[lane]
+            .weighing_channels
+            .iter()
+            .map(|c| {
+                let ci = site.channel_index(*c).unwrap();
+                testkit::strain_at(&site, &p, ci, stop, std::slice::from_ref(truck))
+            })
+            .sum()
+    };
+    let k = 3.0e-6 / lane_sum(0, &unit);
+    let mut stand = unit.clone();
+    stand.axle_loads_n.iter_mut().for_each(|w| *w *= k);
+    stand.gvw_n *= k;
+    // The construction: lane 2's own sum while it stands is well above its trigger level.
+    assert!(
+        lane_sum(1, &stand) > 2.0 * 3.9e-6,
+        "{:e}",
+        lane_sum(1, &stand)
+    );
+    let passing = testkit::truck(
+        1,
+        crate::model::VehicleKind::Rigid2,
+        1,
+        T0 + 2 * NS_PER_S,
+        22.0,
+        &[6.0, 10.0],
+        &[4.5],
+    );
+    let artic = testkit::artic5(2, 1, stop + dur + 1_500_000_000, 22.0);
+    let lane1 = [passing.clone(), artic.clone()];
+    let n_blocks = 10;
+    let without = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(&site, &p, ci, t, &lane1)
+    });
+    let with = render_with(&site, &p, n_blocks, |ci, t| {
+        testkit::strain_at(
+            &site,
+            &p,
+            ci,
+            stopped(t, stop, dur),
+            std::slice::from_ref(&stand),
+        ) + testkit::strain_at(&site, &p, ci, t, &lane1)
+    });
+    let (ref_recs, _, ref_levels) = run_levels(&site, &without);
+    let (recs, _, levels) = run_levels(&site, &with);
+    for (b, (now, reference)) in levels.iter().zip(&ref_levels).enumerate() {
+        for ci in 0..site.channels.len() {
+            let d = now[ci] - reference[ci];
+            assert!(d.abs() < 0.05e-6, "block {b} channel {ci}: {d:e}");
+        }
+    }
+    let find = |rs: &[VehicleRecord]| {
+        rs.iter()
+            .find(|r| r.lane == 1 && (r.time_ns - artic.arrival_ns).abs() < 3_000_000)
+            .cloned()
+            .expect("the artic weighed")
+    };
+    let (r, q) = (find(&recs), find(&ref_recs));
+    assert_eq!(r.axle_count(), 5);
+    let d = r.strain.gvw_n / q.strain.gvw_n - 1.0;
+    assert!(d.abs() < 0.005, "artic GVW {d:+.4} against the reference");
+}
