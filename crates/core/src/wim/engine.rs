@@ -1,7 +1,9 @@
 //! The streaming B-WIM engine: blocks in, vehicle records and rejected events out.
 //!
 //! [`WimEngine::push_block`] runs SiWIM's chain over every sample: zero-level tracking
-//! ([`super::offset`]) → the sample ring and the per-lane triggers ([`super::split`]) → events.
+//! ([`super::offset`]) → the sample ring and the per-lane triggers ([`super::split`]) → events
+//! (released on the release level, or on a flat window of every lane's sum when the zero levels
+//! drifted while frozen, the lanes then re-levelled there).
 //! When a lane's event closes, [`WimEngine::weigh`] runs the stages on its [`Event`]: the channel
 //! checks ([`event::weighing_sum`]) → axle detection on the FAD pair ([`super::axles`]) → speed
 //! and the joint axle timing ([`super::speed`]) → strain Moses dropping ghost axles
