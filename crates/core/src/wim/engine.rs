@@ -568,9 +568,9 @@ impl WimEngine {
     /// Sample by sample over the conditioned block (`n` samples per channel): the ring, the
     /// lanes' trigger sums, triggers and flat windows, (while no lane is active) the zero levels
     /// and the idle noise, and the events that close (on a flat window: released together and
-    /// the lanes re-levelled, [`Self::close_flat`]). The ring is written ahead of the walk, at most one
-    /// nominal block at a time (its capacity holds two blocks beyond the longest event, so no
-    /// sample an event can still need is lost).
+    /// the lanes re-levelled, [`Self::close_flat`]). The ring is written ahead of the walk, at
+    /// most one nominal block at a time (its capacity holds two blocks beyond the longest event,
+    /// so no sample an event can still need is lost).
     fn walk(&mut self, n: usize, out: &mut Vec<WimOutput>) {
         let mut vals = std::mem::take(&mut self.block_vals);
         let mut sums = std::mem::take(&mut self.scratch);
