@@ -424,12 +424,12 @@ mod tests {
     /// `P` with a 16-sample minimum idle: flat windows of 8 chunks of 2 samples.
     const P16: TriggerParams = TriggerParams { min_idle: 16, ..P };
 
+    /// What a rule reported, with the sample index it reported at.
+    type Reports = Vec<(u64, TriggerEvent)>;
+
     /// The old rule alone and with the flat window on `x(i)` (trigger level 1, release 0.5,
-    /// band 0.5), for `n` samples: what each reports, with the sample index it reported at.
-    fn both_rules(
-        n: u64,
-        x: impl Fn(u64) -> f64,
-    ) -> (Vec<(u64, TriggerEvent)>, Vec<(u64, TriggerEvent)>) {
+    /// band 0.5), for `n` samples.
+    fn both_rules(n: u64, x: impl Fn(u64) -> f64) -> (Reports, Reports) {
         let p = TriggerParams {
             max_len: 200,
             ..P16
@@ -532,7 +532,7 @@ mod tests {
         let spikes = |h: f64| {
             move |i: u64| match i {
                 100..150 => 2.0,
-                150.. if i % 8 == 0 => 0.3 + h,
+                150.. if i.is_multiple_of(8) => 0.3 + h,
                 150.. => 0.3,
                 _ => 0.0,
             }
