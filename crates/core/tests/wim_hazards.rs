@@ -19,7 +19,7 @@
 
 use bridgewatch_core::config::Config;
 use bridgewatch_core::harness::{self, Signals, match_truth};
-use bridgewatch_core::model::{NS_PER_S, SourceItem, VehicleTruth, WarningFlags};
+use bridgewatch_core::model::{NS_PER_S, SourceItem, VehicleTruth};
 use bridgewatch_core::vbi::campaign::{CampaignOptions, campaign_run, campaign_toml};
 use bridgewatch_core::vbi::damage::DamageSchedule;
 use bridgewatch_core::vbi::sim::Simulator;
@@ -105,19 +105,6 @@ fn campaign_calibration(config: &Config) -> Calibration {
     cc.calibration
 }
 
-/// Warning flags judged on clean trucks (multiple presence and its split are by design).
-const WARNINGS: [u32; 9] = [
-    WarningFlags::NEGATIVE_LOAD,
-    WarningFlags::OVERLOAD,
-    WarningFlags::POOR_FIT,
-    WarningFlags::INVALID_SAMPLES,
-    WarningFlags::MISSING_TEMPERATURE,
-    WarningFlags::SPEED_MISMATCH,
-    WarningFlags::REGULARISED,
-    WarningFlags::DEAD_CHANNEL,
-    WarningFlags::AXLES_UNCERTAIN,
-];
-
 /// One run of the chain, shared by the tests of this file: the records, the evaluation and the
 /// clean trucks' flag rates.
 struct Run {
@@ -182,37 +169,18 @@ fn run() -> &'static Run {
             }
         }
 
-        // Flags on clean trucks: matched, right axle count, alone on the bridge (no
-        // MULTIPLE_PRESENCE), not truly overloaded (OVERLOAD is then right; it is counted as a
-        // false alarm only on trucks within the limits: 11.5 t an axle, 44 t gross).
-        let clean: Vec<(usize, usize)> = pairs
+        // Flags on clean trucks (`EvaluationReport::flags_on_clean`: matched, right axle
+        // count, alone on the bridge, truly within 11.5 t an axle and 44 t), printed above.
+        let clean = report.flags_on_clean.clean;
+        let rates = report
+            .flags_on_clean
+            .rates
             .iter()
-            .copied()
-            .filter(|&(ri, ti)| {
-                let (r, t) = (&w.records[ri], &w.truths[ti]);
-                r.axle_count() == t.axle_loads_n.len()
-                    && !r.flags.has(WarningFlags::MULTIPLE_PRESENCE)
-                    && t.axle_loads_n.iter().all(|x| *x <= 11.5e3 * 9.806_65)
-                    && t.gvw_n <= 44e3 * 9.806_65
-            })
+            .map(|(name, _, pct)| (name.to_string(), *pct))
             .collect();
-        let mut rates = Vec::new();
-        for bit in WARNINGS {
-            let n = clean
-                .iter()
-                .filter(|&&(ri, _)| w.records[ri].flags.has(bit))
-                .count();
-            let pct = 100.0 * n as f64 / clean.len().max(1) as f64;
-            let name = WarningFlags(bit).names().join(",");
-            println!(
-                "flag {name}: {n} of {} clean trucks ({pct:.2} %)",
-                clean.len()
-            );
-            rates.push((name, pct));
-        }
         Run {
             report,
-            clean: clean.len(),
+            clean,
             rates,
         }
     })

@@ -1060,14 +1060,15 @@ impl WimEngine {
             _ => AccelWeighing::default(),
         };
         // flags: what the stages saw, then the strain result judged.
-        // The axle count is in doubt when an axle kept is marginal against the ghost rule, or the
-        // FAD delay could not come from paired axles AND an axle rests on one sensor's evidence.
-        // (A peak that Moses gives no load, dropped as a ghost, leaves no doubt; nor does an
-        // axle confirmed on one sensor that carries a clear load; nor a delay from the
-        // cross-correlation when every axle then paired across the sensors at it — on the
-        // hazard simulator's 35 Hz low-passed FADs the heavy-axle counts of the two sensors
-        // differ on a quarter of the trucks, which flagged 23 % of clean trucks.)
-        if strain.marginal || (peaks.delay_from_xcorr && peaks.lone_kept) {
+        // The axle count is in doubt when an axle kept is marginal against the ghost rule: the
+        // weighing gauges, a second set of sensors independent of the FADs, do not clearly
+        // confirm it. An axle the FADs found on one sensor's evidence (`lone_kept`), or with the
+        // FAD delay from the cross-correlation, that Moses then gives a clear load is confirmed
+        // by them; a peak Moses gives no load is dropped as a ghost and leaves no doubt either.
+        // (The FAD-side rule `delay_from_xcorr && lone_kept` flagged 1.9 % of the hazard test's
+        // clean trucks once the logger's filter was equalised, to catch one more of its ten
+        // wrong axle counts than this rule alone: docs/wim.md.)
+        if strain.marginal {
             flags.set(WarningFlags::AXLES_UNCERTAIN);
         }
         if speed.mismatch {

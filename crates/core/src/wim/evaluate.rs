@@ -29,7 +29,7 @@
 use super::cost323::{
     self, Criterion, CriterionResult, EnvironmentalConditions, ErrorStats, TestPlan,
 };
-use crate::model::{NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth};
+use crate::model::{G, NS_PER_S, RejectedEvent, VehicleRecord, VehicleTruth, WarningFlags};
 use crate::signal::stats::rel_pct;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -88,6 +88,11 @@ pub struct EvaluateOptions {
     /// Truths arriving after this time are ignored, and so are the records matched to them (the
     /// recording ends before they cross).
     pub truth_until_ns: Option<i64>,
+    /// The legal limits a "clean" truck keeps within, N (axle, gross): OVERLOAD on a truck
+    /// truly over them is right, so only trucks within them count for the flag rates (the
+    /// engine's defaults, 11.5 t and 44 t).
+    pub legal_axle_n: f64,
+    pub legal_gvw_n: f64,
 }
 
 impl Default for EvaluateOptions {
@@ -99,6 +104,8 @@ impl Default for EvaluateOptions {
             speed_tolerance: 0.01,
             spacing_tolerance: 0.02,
             truth_until_ns: None,
+            legal_axle_n: 11.5e3 * G,
+            legal_gvw_n: 44.0e3 * G,
         }
     }
 }
@@ -166,6 +173,67 @@ pub struct EvaluationReport {
     pub acceleration: Option<AccelerationReport>,
     /// First natural frequency from the free vibration after each vehicle (all records).
     pub free_vibration: Option<FrequencyStats>,
+    /// Each warning flag's rate on the clean trucks (issue 14's target: each < 1 %).
+    pub flags_on_clean: FlagRates,
+}
+
+/// The warning flags judged on clean trucks: matched, the right axle count, no
+/// `MULTIPLE_PRESENCE` (multiple presence and its `SPLIT` are by design), truly within the
+/// legal limits of [`EvaluateOptions`] (`OVERLOAD` on an overloaded truck is right). Every
+/// flag but those two and `UNCALIBRATED` (a state of the lane, not a judgement of the vehicle).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlagRates {
+    /// Clean trucks.
+    pub clean: usize,
+    /// (flag name, clean trucks with it, % of the clean trucks), in the flags' bit order.
+    pub rates: Vec<(&'static str, usize, f64)>,
+}
+
+/// The warning flags [`FlagRates`] counts.
+pub const JUDGED_FLAGS: [u32; 9] = [
+    WarningFlags::NEGATIVE_LOAD,
+    WarningFlags::OVERLOAD,
+    WarningFlags::POOR_FIT,
+    WarningFlags::INVALID_SAMPLES,
+    WarningFlags::MISSING_TEMPERATURE,
+    WarningFlags::SPEED_MISMATCH,
+    WarningFlags::REGULARISED,
+    WarningFlags::DEAD_CHANNEL,
+    WarningFlags::AXLES_UNCERTAIN,
+];
+
+fn flag_rates(
+    records: &[VehicleRecord],
+    truths: &[VehicleTruth],
+    pairs: &[(usize, usize)],
+    opts: &EvaluateOptions,
+) -> FlagRates {
+    let clean: Vec<&VehicleRecord> = pairs
+        .iter()
+        .map(|&(ri, ti)| (&records[ri], &truths[ti]))
+        .filter(|(r, t)| {
+            r.axle_count() == t.axle_loads_n.len()
+                && !r.flags.has(WarningFlags::MULTIPLE_PRESENCE)
+                && t.axle_loads_n.iter().all(|x| *x <= opts.legal_axle_n)
+                && t.gvw_n <= opts.legal_gvw_n
+        })
+        .map(|(r, _)| r)
+        .collect();
+    let rates = JUDGED_FLAGS
+        .iter()
+        .map(|&bit| {
+            let n = clean.iter().filter(|r| r.flags.has(bit)).count();
+            let name = WarningFlags::NAMES
+                .iter()
+                .find(|(b, _)| *b == bit)
+                .map_or("?", |(_, n)| *n);
+            (name, n, pct(n, clean.len()))
+        })
+        .collect();
+    FlagRates {
+        clean: clean.len(),
+        rates,
+    }
 }
 
 /// Statistics of the records' `free_vibration_hz`.
@@ -339,6 +407,7 @@ pub fn evaluate(
         spacing_error: ErrorStats::of(&spacing),
         acceleration,
         free_vibration,
+        flags_on_clean: flag_rates(records, truths, &pairs, opts),
     }
 }
 
@@ -443,6 +512,18 @@ impl fmt::Display for EvaluationReport {
                 v.n, v.of, v.mean_hz, v.std_hz
             )?;
         }
+        let fr = &self.flags_on_clean;
+        let list: Vec<String> = fr
+            .rates
+            .iter()
+            .map(|(name, n, p)| format!("{name} {n} ({p:.2} %)"))
+            .collect();
+        writeln!(
+            f,
+            "Warning flags on {} clean trucks (right axle count, alone, within the legal limits): {}",
+            fr.clean,
+            list.join(", ")
+        )?;
         Ok(())
     }
 }
@@ -492,6 +573,56 @@ mod tests {
             flags: WarningFlags::default(),
             truth_id: None,
         }
+    }
+
+    #[test]
+    fn flag_rates_count_only_clean_trucks() {
+        // Five truths and their records, 10 s apart: (0) clean with AXLES_UNCERTAIN, (1) clean,
+        // (2) with MULTIPLE_PRESENCE (not clean), (3) truly overloaded, a 12 t axle, flagged
+        // OVERLOAD (not clean: the flag is right), (4) a wrong axle count (not clean). By hand:
+        // 2 clean trucks, AXLES_UNCERTAIN on 1 (50 %), OVERLOAD on none, every other flag 0.
+        let g = G;
+        let loads = vec![6e3 * g, 10e3 * g, 7e3 * g, 7e3 * g, 7e3 * g];
+        let heavy = vec![6e3 * g, 12e3 * g, 7e3 * g, 7e3 * g, 7e3 * g];
+        let sp = vec![3.6, 5.8, 1.3, 1.3];
+        let at = |k: i64| k * 10 * NS_PER_S;
+        let truths: Vec<VehicleTruth> = (0..5)
+            .map(|k| {
+                let l = if k == 3 { heavy.clone() } else { loads.clone() };
+                truth(k as u64, at(k), l, sp.clone(), "113")
+            })
+            .collect();
+        let mut recs: Vec<VehicleRecord> = (0..5)
+            .map(|k| {
+                let l = if k == 3 { heavy.clone() } else { loads.clone() };
+                record(at(k), l, sp.clone(), 20.0)
+            })
+            .collect();
+        recs[0].flags.set(WarningFlags::AXLES_UNCERTAIN);
+        recs[2]
+            .flags
+            .set(WarningFlags::MULTIPLE_PRESENCE | WarningFlags::AXLES_UNCERTAIN);
+        recs[3].flags.set(WarningFlags::OVERLOAD);
+        recs[4].strain.axle_loads_n.pop();
+        recs[4].spacings_m.pop();
+        let r = evaluate(&recs, &truths, &[], &EvaluateOptions::default());
+        let fr = &r.flags_on_clean;
+        assert_eq!(fr.clean, 2);
+        assert_eq!(fr.rates.len(), JUDGED_FLAGS.len());
+        for (name, n, p) in &fr.rates {
+            let (want_n, want_p) = if *name == "axles_uncertain" {
+                (1, 50.0)
+            } else {
+                (0, 0.0)
+            };
+            assert_eq!((*n, *p), (want_n, want_p), "{name}");
+        }
+        assert!(
+            r.to_text().contains("Warning flags on 2 clean trucks")
+                && r.to_text().contains("axles_uncertain 1 (50.00 %)"),
+            "{}",
+            r.to_text()
+        );
     }
 
     #[test]
