@@ -186,12 +186,13 @@ fn run() -> &'static Run {
     })
 }
 
-/// KNOWN FAILURE (issue 14's targets are not met yet; measured on this run: right axle count
-/// 91.97 % against ≥ 99.5 %, AXLES_UNCERTAIN on 10.42 % of clean trucks against < 1 %;
-/// docs/wim.md says why). Ignored so CI stays green, kept so it is run and fixed:
-/// `cargo test --test wim_hazards -- --ignored --nocapture`.
+/// KNOWN FAILURE, by a few trucks (measured on this run: right axle count 99.35 % against
+/// ≥ 99.5 % — ten wrong counts, mostly a ghost 1.8–2 m behind a 4-axle rigid's second axle and
+/// multiple-presence splits; every warning flag < 1 % of the 1,555 clean trucks. On seeds
+/// 91/92: 99.90 %, and POOR_FIT on 1.00 %). Ignored so CI stays green, kept so it is run and
+/// fixed: `cargo test --test wim_hazards -- --ignored --nocapture` (docs/wim.md).
 #[test]
-#[ignore = "issue 14 targets not met on the hazard simulator: axle count 91.97 %, AXLES_UNCERTAIN 10.42 % (docs/wim.md)"]
+#[ignore = "issue 14 target not met on the hazard simulator: axle count 99.35 % of ≥ 99.5 % (docs/wim.md)"]
 fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
     let r = run();
     let d = &r.report.detection;
@@ -211,8 +212,8 @@ fn hazard_traffic_meets_the_axle_count_and_flag_targets() {
 }
 
 /// KNOWN FAILURE on other seeds: with the day-long campaign and the cross-talk correction the
-/// strain gross weight reaches A(5) on these seeds (mean −1.22 %, std 2.04 %, δmin 4.70 %) but
-/// B+(7) on seeds 91/92 (mean −1.83 %, std 2.36 %, δmin 5.82 %): the traffic is weighed about
+/// strain gross weight reaches A(5) on these seeds (mean −1.40 %, std 2.04 %, δmin 4.87 %) but
+/// B+(7) on seeds 91/92 (mean −1.94 %, std 2.38 %, δmin 5.96 %): the traffic is weighed about
 /// 0.25 t light whatever its weight (−2.2 % on light 2-axle trucks, −0.8 % on loaded artics;
 /// docs/wim.md). Ignored until the target holds on seeds it was not developed on.
 #[test]
