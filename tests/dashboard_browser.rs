@@ -79,6 +79,13 @@ threshold = 0.8
 clear_threshold = 0.4
 min_samples = 20
 persistence = 3
+
+# The steer-axle self-calibration's drift alarm is tested in tests/daemon_selfcal.rs. Here its
+# reference window straddles the 50 % EI loss, so its drift can sit at its 5 % bound and the
+# alarm fire and resolve while the page is driven: the acknowledge step, which takes the first
+# open alarm, must find the mean-shift alarm only.
+[monitor.selfcal]
+enabled = false
 "#;
 
 fn free_port() -> u16 {
