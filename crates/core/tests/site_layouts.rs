@@ -243,23 +243,24 @@ fn shared_gauges_get_the_simulators_transverse_factors_from_calibration() {
     assert_closed_form_factors(&c, &cal);
 }
 
+/// The simulator's transverse weight η(y_c − y_lane) of channel `channel` for a lane at
+/// `lane_y_m` (`vbi::sensors::transverse_weight`): the closed forms the calibration is checked
+/// against.
+fn eta(c: &Config, channel: u16, lane_y_m: f64) -> f64 {
+    transverse_weight(
+        c.site.channel(channel).unwrap().y_m,
+        lane_y_m,
+        c.site.bridge.width_m,
+        c.simulator.sensors.transverse_spread_m,
+    )
+}
+
 /// Each lane's fitted transverse factors within 0.005 of the simulator's η_kc / Σ_c η_kc.
 fn assert_closed_form_factors(c: &Config, cal: &Calibration) {
     for lane in &c.site.lanes {
         let fitted = &cal.lane(lane.id).unwrap().transverse;
         assert_eq!(fitted.len(), 12);
-        let eta: Vec<f64> = fitted
-            .iter()
-            .map(|g| {
-                let y = c.site.channel(g.channel).unwrap().y_m;
-                transverse_weight(
-                    y,
-                    lane.y_m,
-                    c.site.bridge.width_m,
-                    c.simulator.sensors.transverse_spread_m,
-                )
-            })
-            .collect();
+        let eta: Vec<f64> = fitted.iter().map(|g| eta(c, g.channel, lane.y_m)).collect();
         let total: f64 = eta.iter().sum();
         for (g, e) in fitted.iter().zip(&eta) {
             assert!(
@@ -325,6 +326,43 @@ fn side_by_side(c: &Config, n_per_lane: usize, seed: u64) -> (Vec<Block>, Vec<Ve
     simulate(c, seed, paired.into_iter(), dur)
 }
 
+/// `blocks` weighed with `cal`: each truth's record and its relative GVW error, printed with
+/// `label`; the records must match every truth.
+fn side_by_side_errors<'a>(
+    c: &Config,
+    cal: Calibration,
+    blocks: &[Block],
+    truths: &'a [VehicleTruth],
+    label: &str,
+) -> Vec<(&'a VehicleTruth, usize, f64)> {
+    let w = harness::weigh(&c.site, Some(cal), blocks, Signals::Drop).unwrap();
+    let pairs = match_truth(&w.records, truths);
+    assert_eq!(pairs.len(), truths.len(), "{label}: {:?}", w.rejected);
+    pairs
+        .into_iter()
+        .map(|(r, t)| {
+            let (r, t) = (&w.records[r], &truths[t]);
+            let e = (r.strain.gvw_n - t.gvw_n) / t.gvw_n;
+            println!(
+                "{label}, lane {} class {}: GVW error {:+.2} %",
+                t.lane,
+                t.class,
+                100.0 * e
+            );
+            (t, r.axle_count(), e)
+        })
+        .collect()
+}
+
+/// Each side-by-side truck with its right axle count and within 5 % (the COST 323 A(5)
+/// tolerance for gross weight).
+fn assert_each_weighed(errors: &[(&VehicleTruth, usize, f64)]) {
+    for (t, axles, e) in errors {
+        assert_eq!(*axles, t.axle_loads_n.len());
+        assert!(e.abs() < 0.05, "lane {}: {:+.2} %", t.lane, 100.0 * e);
+    }
+}
+
 #[test]
 fn the_default_sites_cross_talk_is_calibrated_and_taken_out_of_side_by_side_trucks() {
     // The default site: each lane weighs with its own six mid-span gauges, but on a slab each
@@ -336,20 +374,8 @@ fn the_default_sites_cross_talk_is_calibrated_and_taken_out_of_side_by_side_truc
     let c = load(bridgewatch_core::config::DEFAULT_SITE_TOML);
     let cal = calibrated(&c, 6, 7);
     let eta_sum = |lane: u8, truck_lane_y: f64| -> f64 {
-        c.site
-            .lane(lane)
-            .unwrap()
-            .weighing_channels
-            .iter()
-            .map(|id| {
-                transverse_weight(
-                    c.site.channel(*id).unwrap().y_m,
-                    truck_lane_y,
-                    c.site.bridge.width_m,
-                    c.simulator.sensors.transverse_spread_m,
-                )
-            })
-            .sum()
+        let gauges = &c.site.lane(lane).unwrap().weighing_channels;
+        gauges.iter().map(|id| eta(&c, *id, truck_lane_y)).sum()
     };
     for lane in &c.site.lanes {
         let fitted = &cal.lane(lane.id).unwrap().cross_talk;
@@ -373,31 +399,20 @@ fn the_default_sites_cross_talk_is_calibrated_and_taken_out_of_side_by_side_truc
     let (blocks, truths) = side_by_side(&c, 4, 12);
     let mut plain = cal.clone();
     plain.lanes.iter_mut().for_each(|l| l.cross_talk.clear());
-    let w0 = harness::weigh(&c.site, Some(plain), &blocks, Signals::Drop).unwrap();
-    for (r, t) in match_truth(&w0.records, &truths) {
-        let (r, t) = (&w0.records[r], &truths[t]);
-        println!(
-            "default site without the correction, lane {} class {}: GVW error {:+.2} %",
-            t.lane,
-            t.class,
-            100.0 * (r.strain.gvw_n - t.gvw_n) / t.gvw_n
-        );
-    }
-    let w = harness::weigh(&c.site, Some(cal), &blocks, Signals::Drop).unwrap();
-    let pairs = match_truth(&w.records, &truths);
-    assert_eq!(pairs.len(), truths.len(), "{:?}", w.rejected);
-    for (r, t) in pairs {
-        let (r, t) = (&w.records[r], &truths[t]);
-        let e = (r.strain.gvw_n - t.gvw_n) / t.gvw_n;
-        println!(
-            "default site, lane {} class {} side by side: GVW error {:+.2} %",
-            t.lane,
-            t.class,
-            100.0 * e
-        );
-        assert_eq!(r.axle_count(), t.axle_loads_n.len());
-        assert!(e.abs() < 0.05, "lane {}: {:+.2} %", t.lane, 100.0 * e);
-    }
+    side_by_side_errors(
+        &c,
+        plain,
+        &blocks,
+        &truths,
+        "default site without the correction",
+    );
+    assert_each_weighed(&side_by_side_errors(
+        &c,
+        cal,
+        &blocks,
+        &truths,
+        "default site",
+    ));
 }
 
 #[test]
@@ -407,39 +422,19 @@ fn trucks_side_by_side_on_lanes_sharing_every_gauge_are_each_weighed() {
     // The transverse separation gives each lane its own response. Measured on seed 11: every
     // truck's axle count right, GVW errors −1.3 … +2.7 % (the largest a 2-axle); asserted
     // within 5 % (the COST 323 A(5) tolerance for gross weight). The same pairs on the default
-    // site, whose gauges are each declared for one lane, weigh +5.1 … +10.2 % (measured once:
-    // each lane's sum holds the other truck's cross-talk).
+    // site, whose gauges are each declared for one lane, weigh +5.1 … +10.2 % without the
+    // cross-talk correction (each lane's sum holds the other truck's; the test above).
     let c = shared_gauges();
     let cal = calibrated(&c, 6, 7);
-    let trucks = calibration_run(&c.site, &c.simulator, 4, 12);
-    let (l1, l2): (Vec<VehicleTruth>, Vec<VehicleTruth>) =
-        trucks.into_iter().partition(|t| t.lane == 1);
-    let mut paired = Vec::new();
-    let start = c.simulator.environment.start_unix_s * NS_PER_S + 10 * NS_PER_S;
-    for (k, (mut a, mut b)) in l1.into_iter().zip(l2).enumerate() {
-        a.arrival_ns = start + k as i64 * 8 * NS_PER_S;
-        b.arrival_ns = a.arrival_ns + NS_PER_S * 15 / 100;
-        paired.push(a);
-        paired.push(b);
-    }
-    let n = paired.len();
-    let dur = (paired[n - 1].arrival_ns - start) as f64 / NS_PER_S as f64 + 20.0;
-    let (blocks, truths) = simulate(&c, 12, paired.into_iter(), dur);
-    let w = harness::weigh(&c.site, Some(cal), &blocks, Signals::Drop).unwrap();
-    let pairs = match_truth(&w.records, &truths);
-    assert_eq!(pairs.len(), n, "{:?}", w.rejected);
-    for (r, t) in pairs {
-        let (r, t) = (&w.records[r], &truths[t]);
-        let e = (r.strain.gvw_n - t.gvw_n) / t.gvw_n;
-        println!(
-            "lane {} class {} GVW error {:+.2} %",
-            t.lane,
-            t.class,
-            100.0 * e
-        );
-        assert_eq!(r.axle_count(), t.axle_loads_n.len());
-        assert!(e.abs() < 0.05, "lane {}: {:+.2} %", t.lane, 100.0 * e);
-    }
+    let (blocks, truths) = side_by_side(&c, 4, 12);
+    let n = truths.len();
+    assert_each_weighed(&side_by_side_errors(
+        &c,
+        cal,
+        &blocks,
+        &truths,
+        "shared gauges",
+    ));
     // Gauges that cannot tell the lanes apart (a prior spread far wider than the deck, no
     // calibration): the side-by-side events are refused, saying why.
     let mut blind = c.site.clone();
