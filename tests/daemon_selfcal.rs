@@ -785,20 +785,17 @@ fn replay_with_selfcal_stores_the_factors_the_daemon_would() {
     let (with, without) = (rows(&on), rows(&off));
     assert!(with.len() > 200, "{} vehicles", with.len());
     assert_eq!(with.len(), without.len());
-    // The tracker sees the records in the order weighed: by time over both lanes.
-    let mut order: Vec<&VehicleRow> = with.iter().collect();
-    order.sort_by_key(|r| (r.record.time_ns, r.record.lane));
+    // One tracker per lane: fed lane by lane in time order (the store's order), each sees its
+    // lane's records in the order weighed, as the writer's do.
     let params = SteerParams {
         window: 15,
         max_correction: 0.2,
     };
-    let mut fresh = SelfCalibration::new(params, None);
-    let mut moved = 0;
-    for r in order {
-        let f = fresh.push(&r.record).factor;
-        assert_eq!(r.selfcal_factor, Some(f), "vehicle {}", r.id);
-        moved += usize::from(f > 1.05);
+    let (_, factors) = replay(&with, params, None);
+    for (r, f) in with.iter().zip(&factors) {
+        assert_eq!(r.selfcal_factor, Some(*f), "vehicle {}", r.id);
     }
+    let moved = factors.iter().filter(|f| **f > 1.05).count();
     assert!(moved > 20, "only {moved} records with a factor past 1.05");
     assert!(without.iter().all(|r| r.selfcal_factor.is_none()));
     // The strain weights are the same in both: the factor is applied to reported weights only.
