@@ -368,6 +368,24 @@ fn channel_window(blocks: &[Block], ci: usize, t0: i64, t1: i64) -> Vec<f64> {
     out
 }
 
+/// Channel `channel`'s samples over a calibration pass `span`, less its zero level there: the
+/// median of the 0.25 s before the vehicle arrives (invalid samples NaN); `None` without a valid
+/// sample before it or for a channel the site does not have.
+fn pass_window(site: &Site, blocks: &[Block], channel: u16, span: &PassSpan) -> Option<Vec<f64>> {
+    let lead = NS_PER_S / 4;
+    let ci = site.channel_index(channel)?;
+    let zero: Vec<f64> = channel_window(blocks, ci, span.start_ns - lead, span.start_ns)
+        .into_iter()
+        .filter(|x| x.is_finite())
+        .collect();
+    if zero.is_empty() {
+        return None;
+    }
+    let z = median(&zero);
+    let x = channel_window(blocks, ci, span.start_ns, span.end_ns);
+    Some(x.into_iter().map(|v| v - z).collect())
+}
+
 /// The transverse factors (`wim::transverse`) of every lane that shares weighing gauges with
 /// another and has calibration passes in `spans` (its trucks alone on the bridge): over the
 /// gauges G of the lane's group, gauge c's factor is the least-squares share of the group's sum
@@ -379,7 +397,6 @@ pub(crate) fn transverse_shares(
     blocks: &[Block],
     spans: &[PassSpan],
 ) -> Vec<(u8, Vec<GaugeShare>)> {
-    let lead = NS_PER_S / 4;
     let mut out = Vec::new();
     for (k, lane) in site.lanes.iter().enumerate() {
         let members = super::transverse::group(site, k);
@@ -392,17 +409,7 @@ pub(crate) fn transverse_shares(
         for span in spans.iter().filter(|s| s.lane == lane.id) {
             let windows: Option<Vec<Vec<f64>>> = gauges
                 .iter()
-                .map(|c| {
-                    let ci = site.channel_index(*c)?;
-                    let zero = channel_window(blocks, ci, span.start_ns - lead, span.start_ns);
-                    let zero: Vec<f64> = zero.into_iter().filter(|x| x.is_finite()).collect();
-                    if zero.is_empty() {
-                        return None;
-                    }
-                    let z = median(&zero);
-                    let x = channel_window(blocks, ci, span.start_ns, span.end_ns);
-                    Some(x.into_iter().map(|v| v - z).collect())
-                })
+                .map(|c| pass_window(site, blocks, *c, span))
                 .collect();
             let Some(w) = windows else { continue };
             let n = w.iter().map(Vec::len).min().unwrap_or(0);
@@ -448,27 +455,17 @@ pub(crate) fn cross_talk_ratios(
     blocks: &[Block],
     spans: &[PassSpan],
 ) -> Vec<(u8, Vec<CrossTalk>)> {
-    let lead = NS_PER_S / 4;
-    // Lane k's plain weighing sum over a span, zero levels from before it.
+    // Lane k's plain weighing sum over a span.
     let lane_sum = |k: usize, span: &PassSpan| -> Option<Vec<f64>> {
         let mut sum: Option<Vec<f64>> = None;
         for c in &site.lanes[k].weighing_channels {
-            let ci = site.channel_index(*c)?;
-            let zero: Vec<f64> = channel_window(blocks, ci, span.start_ns - lead, span.start_ns)
-                .into_iter()
-                .filter(|x| x.is_finite())
-                .collect();
-            if zero.is_empty() {
-                return None;
-            }
-            let z = median(&zero);
-            let x = channel_window(blocks, ci, span.start_ns, span.end_ns);
+            let x = pass_window(site, blocks, *c, span)?;
             match &mut sum {
-                None => sum = Some(x.into_iter().map(|v| v - z).collect()),
+                None => sum = Some(x),
                 Some(s) => {
                     let n = s.len().min(x.len());
                     s.truncate(n);
-                    s.iter_mut().zip(&x).for_each(|(a, v)| *a += v - z);
+                    s.iter_mut().zip(&x).for_each(|(a, v)| *a += v);
                 }
             }
         }

@@ -99,15 +99,15 @@ struct LaneState {
 
 /// The other lanes an event overlaps, once it is known not to be their echo.
 struct Overlap {
-    /// A lane (not this event's echo) had a vehicle at the same time.
-    other_busy: bool,
-    /// Such a lane shares this lane's weighing gauges and the two cannot be separated
+    /// A lane that had a vehicle at the same time (not this event's echo) shares this lane's weighing gauges and the two cannot be separated
     /// (`super::transverse`): (its id, the share matrix's condition number).
     inseparable: Option<(u8, f64)>,
     /// (lane, its weighing-sum peak ÷ this event's), for the reject detail.
     ratios: Vec<(u8, f64)>,
-    /// Indices of the lanes that had a vehicle at the same time (not this event's echo).
-    busy: Vec<usize>,
+    /// The lanes that had a vehicle at the same time (not this event's echo): index, and the
+    /// sum of its weighing channels over this event's samples (`None` when they are gone), what
+    /// the multiple-presence correction reads ([`WimEngine::remove_cross_talk`]).
+    busy: Vec<(usize, Option<Vec<f64>>)>,
 }
 
 /// What the stages made of one event, before it is cut into vehicles.
@@ -917,7 +917,6 @@ impl WimEngine {
     ) -> Option<Overlap> {
         let ratio = self.cfg.cross_talk_ratio;
         let mut overlap = Overlap {
-            other_busy: false,
             inseparable: None,
             ratios: Vec::new(),
             busy: Vec::new(),
@@ -930,8 +929,8 @@ impl WimEngine {
             if !overlaps {
                 continue;
             }
-            let theirs = self
-                .lane_samples(j, start, end)
+            let their_samples = self.lane_samples(j, start, end);
+            let theirs = their_samples
                 .as_ref()
                 .map_or_else(ResponsePeaks::default, LaneSamples::response_peaks);
             overlap
@@ -965,8 +964,9 @@ impl WimEngine {
                 return None;
             }
             if !echo(theirs, own) {
-                overlap.other_busy = true;
-                overlap.busy.push(j);
+                overlap
+                    .busy
+                    .push((j, their_samples.as_ref().map(LaneSamples::channel_sum)));
                 if same_sum {
                     overlap.inseparable =
                         me.inseparable.as_ref().map(|(_, cond)| (o.lane.id, *cond));
@@ -1025,7 +1025,12 @@ impl WimEngine {
     }
 
     /// Weigh one event of lane `k`: the chain of stages, then the records.
-    fn weigh(&mut self, k: usize, mut ev: Event, busy: &[usize]) -> Result<Vec<WimOutput>, Reject> {
+    fn weigh(
+        &mut self,
+        k: usize,
+        mut ev: Event,
+        busy: &[(usize, Option<Vec<f64>>)],
+    ) -> Result<Vec<WimOutput>, Reject> {
         let other_busy = !busy.is_empty();
         // split's channel checks (each channel against its own noise and history): the sum.
         let k_dead = self.cfg.dead_channel_k_sigma;
@@ -1034,7 +1039,7 @@ impl WimEngine {
             self.lanes[k].channels.learn(w);
         }
         let mut sum = sum?;
-        self.remove_cross_talk(k, &ev, busy, &mut sum.sum);
+        self.remove_cross_talk(k, busy, &mut sum.sum);
         let ls = &self.lanes[k];
         let mut flags = sum.flags;
         // axles on the FAD pair, then speed (all axles timed jointly on both sensors).
@@ -1095,24 +1100,27 @@ impl WimEngine {
     }
 
     /// The lane state of lane id `id`.
-    /// Multiple presence: lane `k`'s weighing `sum` over event `ev` less the response of the
-    /// vehicles of the `busy` lanes, with the calibration's cross-talk ratios. Over the lanes
-    /// M = {k} ∪ busy (those with a ratio), each lane's plain sum is s_a = r_a + Σ_b c_ab·r_b
-    /// (r_b lane b's vehicles' response on its own sum, c_ab the ratio into lane a from lane
-    /// b); lane k's own response is row k of C⁻¹ applied to the sums at every sample. Exact in
-    /// that linear model whatever the vehicles do, so a lane with no vehicle (r_b = 0) leaves
-    /// r_k unchanged. Nothing changes without ratios (no calibration, one lane, shared gauges).
-    fn remove_cross_talk(&self, k: usize, ev: &Event, busy: &[usize], sum: &mut [f64]) {
+    /// Multiple presence: lane `k`'s weighing `sum` over its event less the response of the
+    /// vehicles of the `busy` lanes (with their sums over the same samples), with the
+    /// calibration's cross-talk ratios. Over the lanes M = {k} ∪ busy (those with a ratio), each
+    /// lane's plain sum is s_a = r_a + Σ_b c_ab·r_b (r_b lane b's vehicles' response on its own
+    /// sum, c_ab the ratio into lane a from lane b); lane k's own response is row k of C⁻¹
+    /// applied to the sums at every sample. Exact in that linear model whatever the vehicles
+    /// do, so a lane with no vehicle (r_b = 0) leaves r_k unchanged. Nothing changes without
+    /// ratios (no calibration, one lane, shared gauges — lanes with ratios weigh plain sums of
+    /// their own gauges, so a busy lane's channel sum is its plain sum).
+    fn remove_cross_talk(&self, k: usize, busy: &[(usize, Option<Vec<f64>>)], sum: &mut [f64]) {
         let ls = &self.lanes[k];
-        let mut m: Vec<usize> = vec![k];
-        m.extend(
-            busy.iter()
-                .copied()
-                .filter(|j| ls.cross.iter().any(|(b, _)| b == j)),
-        );
-        if m.len() < 2 {
+        let with_ratio: Vec<&(usize, Option<Vec<f64>>)> = busy
+            .iter()
+            .filter(|(j, _)| ls.cross.iter().any(|(b, _)| b == j))
+            .collect();
+        if with_ratio.is_empty() {
             return;
         }
+        let m: Vec<usize> = std::iter::once(k)
+            .chain(with_ratio.iter().map(|(j, _)| *j))
+            .collect();
         let ratio = |a: usize, b: usize| {
             self.lanes[a]
                 .cross
@@ -1127,25 +1135,15 @@ impl WimEngine {
             return;
         };
         // Row 0 (lane k): its own sum's weight, then each busy lane's plain sum's.
-        let own = inv[(0, 0)];
-        let others: Option<Vec<(f64, Vec<f64>)>> = m[1..]
+        let Some(others) = with_ratio
             .iter()
             .enumerate()
-            .map(|(i, &j)| {
-                let mut s = vec![0.0; sum.len()];
-                for c in &self.lanes[j].lane.weighing_channels {
-                    let ci = self.site.channel_index(*c)?;
-                    let (x, _) =
-                        self.ring
-                            .extract_offset(ci, ev.start, ev.end, self.zero.baseline(ci))?;
-                    s.iter_mut().zip(&x).for_each(|(a, v)| *a += v);
-                }
-                Some((inv[(0, i + 1)], s))
-            })
-            .collect();
-        let Some(others) = others else {
+            .map(|(i, (_, s))| Some((inv[(0, i + 1)], s.as_ref()?)))
+            .collect::<Option<Vec<(f64, &Vec<f64>)>>>()
+        else {
             return;
         };
+        let own = inv[(0, 0)];
         for (t, x) in sum.iter_mut().enumerate() {
             *x = own * *x + others.iter().map(|(w, s)| w * s[t]).sum::<f64>();
         }

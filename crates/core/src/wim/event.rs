@@ -133,8 +133,9 @@ impl LaneSamples {
         }
     }
 
-    /// The response's peaks, for the cross-talk check.
-    pub fn response_peaks(&self) -> ResponsePeaks {
+    /// The sum of the lane's weighing channels at every sample, each as it enters the lane's
+    /// response (with its weight; a plain lane's plain sum).
+    pub fn channel_sum(&self) -> Vec<f64> {
         let mut sum: Vec<f64> = Vec::new();
         for (x, _) in &self.weigh {
             if sum.is_empty() {
@@ -143,7 +144,15 @@ impl LaneSamples {
                 sum.iter_mut().zip(x).for_each(|(a, b)| *a += b);
             }
         }
-        let peak_sum = sum.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        sum
+    }
+
+    /// The response's peaks, for the cross-talk check.
+    pub fn response_peaks(&self) -> ResponsePeaks {
+        let peak_sum = self
+            .channel_sum()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
         let top = self
             .filtered
             .iter()
